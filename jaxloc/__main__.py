@@ -1,0 +1,5 @@
+import sys
+
+from jaxloc.cli.main import main
+
+sys.exit(main())

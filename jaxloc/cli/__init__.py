@@ -1,0 +1,1 @@
+"""The ``jaxloc`` command (see ``jaxloc.cli.main``)."""

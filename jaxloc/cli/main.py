@@ -1,0 +1,79 @@
+"""Entry point of the ``jaxloc`` command.
+
+Each subcommand lives in its own module ``jaxloc.cli._<name>`` exposing
+``add_parser(subparsers)`` and ``run(args) -> int``; this file only dispatches. Known
+input problems surface as :class:`jaxloc.errors.JaxlocError` and become the one-line
+``jaxloc: error: <path>: <problem>`` with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from jaxloc.errors import JaxlocError
+
+# Subcommand name -> module. Order is the order of `jaxloc --help`.
+_COMMANDS: dict[str, str] = {
+    "info": "jaxloc.cli._info",
+    "ate": "jaxloc.cli._ate",
+    "synth": "jaxloc.cli._synth",
+    "blur": "jaxloc.cli._blur",
+    "train": "jaxloc.cli._train",
+    "run": "jaxloc.cli._run",
+    "eval": "jaxloc.cli._eval",
+    "sweep": "jaxloc.cli._sweep",
+    "demo": "jaxloc.cli._demo",
+}
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's one-line error format."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(EXIT_USAGE, f"jaxloc: error: {message}\n")
+
+
+def _available_commands() -> dict[str, object]:
+    modules = {}
+    for name, modname in _COMMANDS.items():
+        try:
+            modules[name] = importlib.import_module(modname)
+        except ModuleNotFoundError as e:
+            # Only a subcommand whose module is absent is skipped; a broken import inside
+            # an existing module is a bug and must surface.
+            if e.name != modname:
+                raise
+    return modules
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    parser = _Parser(prog="jaxloc", description="Dense stereo visual SLAM in JAX, localized in rain.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    modules = _available_commands()
+    for module in modules.values():
+        module.add_parser(sub)
+    return parser, modules
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser, modules = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = modules[args.command].run(args)
+    except JaxlocError as e:
+        print(f"jaxloc: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("jaxloc: interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
