@@ -1,0 +1,99 @@
+"""Find out which dataset layout a folder holds and open it as a `StereoSequence`."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+from jaxloc.data._sequence import StereoSequence
+from jaxloc.errors import JaxlocError
+
+__all__ = ["detect_format", "open_sequence", "FORMATS"]
+
+FORMATS = ("kitti", "robotcar", "euroc")
+
+
+def _is_euroc_mav(d: pathlib.Path) -> bool:
+    return (d / "cam0").is_dir() and (d / "cam1").is_dir()
+
+
+def euroc_mav_dir(root: pathlib.Path) -> pathlib.Path | None:
+    """The ``mav0`` folder of an EuRoC sequence given it or its parent, else None."""
+    if (root / "mav0").is_dir():
+        return root / "mav0"
+    if _is_euroc_mav(root) and ((root / "cam0" / "data.csv").exists() or root.name == "mav0"):
+        return root
+    return None
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """``"kitti"``, ``"robotcar"`` or ``"euroc"`` for a sequence folder.
+
+    Raises :class:`JaxlocError` for a missing path, a file, an empty folder or a
+    layout none of the loaders knows.
+    """
+    root = pathlib.Path(path)
+    if not root.exists():
+        raise JaxlocError(root, "no such file or directory")
+    if not root.is_dir():
+        raise JaxlocError(root, "not a directory (expected a stereo sequence folder)")
+    try:
+        entries = sorted(p.name for p in root.iterdir() if not p.name.startswith("."))
+    except OSError as e:
+        raise JaxlocError(root, f"cannot list directory: {e.strerror or e}") from None
+    if not entries:
+        raise JaxlocError(root, "empty directory: no stereo sequence found")
+    if any((root / f"image_{c}").is_dir() for c in (0, 1, 2, 3)):
+        return "kitti"
+    if (root / "stereo.timestamps").is_file() or (root / "stereo").is_dir():
+        return "robotcar"
+    if euroc_mav_dir(root) is not None:
+        return "euroc"
+    shown = ", ".join(entries[:6]) + (", ..." if len(entries) > 6 else "")
+    raise JaxlocError(
+        root,
+        "unknown sequence layout: expected KITTI (image_0/ image_1/ calib.txt times.txt), "
+        f"RobotCar (stereo.timestamps stereo/left/ stereo/right/) or EuRoC (mav0/cam0 mav0/cam1); found {shown}",
+    )
+
+
+def open_sequence(
+    path: str | os.PathLike,
+    *,
+    format: str | None = None,
+    start: int = 0,
+    stride: int = 1,
+    max_frames: int | None = None,
+    size: tuple[int, int] | None = None,
+    scale: float | None = None,
+    multiple_of: int = 1,
+    **loader_options,
+) -> StereoSequence:
+    """Open a stereo sequence folder of any supported layout.
+
+    **Arguments:**
+
+    - `path`: a KITTI-layout folder (jaxloc's own format), a RobotCar traversal or an
+      EuRoC sequence (the folder holding ``mav0``, or ``mav0`` itself).
+    - `format`: force a loader (``"kitti"``, ``"robotcar"``, ``"euroc"``); default: detect.
+    - `start`, `stride`, `max_frames`, `size` (height, width), `scale`, `multiple_of`:
+      frame selection and working resolution, see :class:`StereoSequence`.
+    - `loader_options`: passed to the loader: KITTI ``cameras=(0, 1)``; RobotCar
+      ``models_dir``, ``extrinsics_dir``, ``pair="wide"|"narrow"``, ``gt="auto"|"ins"|"rtk"|None``;
+      EuRoC ``rectify_alpha=0.0``, ``gt="auto"|"csv"|"tum"|None``.
+    """
+    fmt = format or detect_format(path)
+    if fmt == "kitti":
+        from jaxloc.data._kitti import open_kitti as opener
+    elif fmt == "robotcar":
+        from jaxloc.data._robotcar import open_robotcar as opener
+    elif fmt == "euroc":
+        from jaxloc.data._euroc import open_euroc as opener
+    else:
+        raise JaxlocError(os.fspath(path), f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    if not pathlib.Path(path).is_dir():
+        detect_format(path)  # same errors for a forced format
+    source = opener(pathlib.Path(path), **loader_options)
+    return StereoSequence(
+        source, start=start, stride=stride, max_frames=max_frames, size=size, scale=scale, multiple_of=multiple_of
+    )
