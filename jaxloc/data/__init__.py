@@ -11,3 +11,16 @@ from jaxloc.data._sequence import (
     SequenceSource as SequenceSource,
     StereoSequence as StereoSequence,
 )
+from jaxloc.data._trajectory import (
+    Trajectory as Trajectory,
+    associate as associate,
+    associate_trajectories as associate_trajectories,
+    read_euroc_gt as read_euroc_gt,
+    read_kitti_poses as read_kitti_poses,
+    read_times as read_times,
+    read_trajectory as read_trajectory,
+    read_tum as read_tum,
+    write_kitti_poses as write_kitti_poses,
+    write_times as write_times,
+    write_tum as write_tum,
+)
