@@ -1,0 +1,129 @@
+"""Configuration of the global reference path (GRP): route preparation and anticipation.
+
+:class:`GrpConfig` is the YAML section (a frozen dataclass, see :mod:`jaxloc.config`).
+Route preparation runs once, on the host, before the scan (NumPy/pyproj), so its fields
+stay Python numbers. Everything the scanned step reads goes through
+:meth:`GrpConfig.to_params` into :class:`GrpParams`, an equinox Module of arrays, so a
+batch of configurations can be vmapped and the continuous ones differentiated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+__all__ = ["GrpConfig", "GrpParams"]
+
+
+class GrpParams(eqx.Module):
+    """Array-valued anticipation parameters (all scalars, any leading batch for vmap).
+
+    **Fields:**
+
+    - `enabled`: use the GRP prediction where the curvature test passes (MDS: False).
+    - `conservative`: CGRP, scale the GRP displacement from the last keyframe by
+      `cgrp_factor`.
+    - `keep_lateral_offset`: carry the vehicle's signed lateral offset from the route
+      (and the arc-length ratio of that offset curve) into the prediction; False puts
+      the prediction on the route polyline itself.
+    - `heading_tol_rad`, `heading_tol_wide_rad`: match candidates (rad); the wide one is
+      the fallback when no route point is within the narrow one.
+    - `curvature_threshold`: Menger curvature (1/m) above which the GRP predicts.
+    - `cgrp_factor`: fraction of the GRP displacement kept by CGRP (0.5 = halved).
+    - `max_accel`: |a| bound of the constant-acceleration speed model (m/s²).
+    - `max_speed`: speed bound (m/s).
+    - `min_dt`: smallest keyframe interval treated as distinct (s).
+    """
+
+    enabled: Bool[Array, ""]
+    conservative: Bool[Array, ""]
+    keep_lateral_offset: Bool[Array, ""]
+    heading_tol_rad: Float[Array, ""]
+    heading_tol_wide_rad: Float[Array, ""]
+    curvature_threshold: Float[Array, ""]
+    cgrp_factor: Float[Array, ""]
+    max_accel: Float[Array, ""]
+    max_speed: Float[Array, ""]
+    min_dt: Float[Array, ""]
+
+
+@dataclasses.dataclass(frozen=True)
+class GrpConfig:
+    """The ``grp:`` config section.
+
+    Route preparation (host side, metres):
+
+    - `spacing_m`: densified point spacing, at most this (m). Issue: ≤ 0.5 m.
+    - `smooth_window_m`: moving-average window length along the route (m); 0 disables.
+    - `max_points`: padded route length N (static shape); 0 = the next power of two
+      ≥ the route's own length (≥ 256).
+    - `direction_distance_m`: the route's initial direction is the chord from its start
+      to the point this far along it (m).
+    - `max_start_distance_m`: a route starting farther than this from the start
+      position is rejected (m).
+    - `swap_check_km`: beyond this distance (km) a route whose swapped lat/lon would
+      start near the vehicle is reported as swapped.
+    - `polyline_precision`: OSRM encoded polyline precision (5 or 6); 0 = detect.
+
+    Anticipation (scanned; see :class:`GrpParams`): `enabled`, `conservative`,
+    `keep_lateral_offset`, `heading_tol_deg` (1°), `heading_tol_wide_deg`,
+    `curvature_threshold` (0.05 1/m), `cgrp_factor` (0.5), `max_accel` (m/s²),
+    `max_speed` (m/s), `min_dt` (s).
+    """
+
+    enabled: bool = True
+    conservative: bool = False
+    keep_lateral_offset: bool = True
+    spacing_m: float = 0.5
+    smooth_window_m: float = 6.0
+    max_points: int = 0
+    direction_distance_m: float = 10.0
+    max_start_distance_m: float = 50.0
+    swap_check_km: float = 1000.0
+    polyline_precision: int = 0
+    heading_tol_deg: float = 1.0
+    heading_tol_wide_deg: float = 10.0
+    curvature_threshold: float = 0.05
+    cgrp_factor: float = 0.5
+    max_accel: float = 4.0
+    max_speed: float = 40.0
+    min_dt: float = 1e-3
+
+    def __post_init__(self):
+        if not 0.0 < self.spacing_m <= 5.0:
+            raise ValueError(f"spacing_m must be in (0, 5] m, got {self.spacing_m}")
+        if self.smooth_window_m < 0.0:
+            raise ValueError(f"smooth_window_m must be >= 0, got {self.smooth_window_m}")
+        if self.max_points < 0 or (0 < self.max_points < 2):
+            raise ValueError(f"max_points must be 0 (auto) or >= 2, got {self.max_points}")
+        if self.polyline_precision not in (0, 5, 6):
+            raise ValueError(f"polyline_precision must be 0 (detect), 5 or 6, got {self.polyline_precision}")
+        if not 0.0 <= self.heading_tol_deg <= self.heading_tol_wide_deg <= 180.0:
+            raise ValueError("need 0 <= heading_tol_deg <= heading_tol_wide_deg <= 180")
+        if not 0.0 <= self.cgrp_factor <= 1.0:
+            raise ValueError(f"cgrp_factor must be in [0, 1], got {self.cgrp_factor}")
+        for name in ("direction_distance_m", "max_start_distance_m", "swap_check_km", "max_speed", "min_dt"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.max_accel < 0.0 or self.curvature_threshold < 0.0:
+            raise ValueError("max_accel and curvature_threshold must be >= 0")
+
+    def to_params(self, dtype=jnp.float32) -> GrpParams:
+        """The scanned part as arrays (degrees converted to radians)."""
+        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        return GrpParams(
+            enabled=jnp.asarray(self.enabled),
+            conservative=jnp.asarray(self.conservative),
+            keep_lateral_offset=jnp.asarray(self.keep_lateral_offset),
+            heading_tol_rad=f(math.radians(self.heading_tol_deg)),
+            heading_tol_wide_rad=f(math.radians(self.heading_tol_wide_deg)),
+            curvature_threshold=f(self.curvature_threshold),
+            cgrp_factor=f(self.cgrp_factor),
+            max_accel=f(self.max_accel),
+            max_speed=f(self.max_speed),
+            min_dt=f(self.min_dt),
+        )

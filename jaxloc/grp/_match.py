@@ -1,0 +1,87 @@
+"""Matching a keyframe pose on the route: heading filter, then nearest point.
+
+Paper §III (GRP): candidates are the route points whose heading is within 1° of the
+keyframe's, the match is the nearest candidate by Euclidean distance. The heading
+filter is what picks the right branch where the route passes a place twice (a U-turn,
+a crossing). With a fixed N this is a masked argmin; no candidate within the narrow
+tolerance widens it (flagged), and none within the wide one falls back to the nearest
+point of all (flagged too).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from jaxloc.geometry import wrap_angle
+from jaxloc.grp._config import GrpParams
+from jaxloc.grp._route import Route
+
+__all__ = ["RouteMatch", "match_route"]
+
+
+class RouteMatch(eqx.Module):
+    """Where a pose lies on the route.
+
+    **Fields:**
+
+    - `index`: () matched route point.
+    - `s`: () arc length (m) of the foot point, refined between the neighbours of `index`.
+    - `distance`: () Euclidean distance (m) from the pose to route point `index`.
+    - `lateral`: () signed offset (m) of the pose from the route at `s`, positive to the
+      right of the route direction.
+    - `heading_error`: () pose heading minus route heading at `index`, wrapped (rad).
+    - `widened`: () no route point was within the narrow heading tolerance.
+    - `fallback`: () none within the wide tolerance either (nearest of all points).
+    """
+
+    index: Int[Array, ""]
+    s: Float[Array, ""]
+    distance: Float[Array, ""]
+    lateral: Float[Array, ""]
+    heading_error: Float[Array, ""]
+    widened: Bool[Array, ""]
+    fallback: Bool[Array, ""]
+
+
+def _right(psi):
+    # the ground direction to the right of heading psi: forward (sin, cos) turned by +90°
+    return jnp.stack([jnp.cos(psi), -jnp.sin(psi)], axis=-1)
+
+
+def match_route(
+    params: GrpParams, route: Route, p_xy: Float[ArrayLike, "2"], heading: Float[ArrayLike, ""]
+) -> RouteMatch:
+    """Match a ground position `p_xy` ``(x, z)`` (m, world) with `heading` (rad) on `route`."""
+    p_xy = jnp.asarray(p_xy, route.points.dtype)
+    heading = jnp.asarray(heading, route.points.dtype)
+    valid = route.valid_mask()
+    d2 = jnp.sum((route.points - p_xy) ** 2, axis=-1)
+    dpsi = jnp.abs(wrap_angle(heading - route.heading))
+    narrow = valid & (dpsi <= params.heading_tol_rad)
+    wide = valid & (dpsi <= params.heading_tol_wide_rad)
+    any_narrow, any_wide = jnp.any(narrow), jnp.any(wide)
+    cand = jnp.where(any_narrow, narrow, jnp.where(any_wide, wide, valid))
+    i = jnp.argmin(jnp.where(cand, d2, jnp.inf)).astype(jnp.int32)
+    # foot point on the local tangent, kept between the neighbouring samples
+    last = jnp.maximum(route.count - 1, 0)
+    lo = route.s[jnp.maximum(i - 1, 0)]
+    hi = route.s[jnp.minimum(i + 1, last)]
+    psi_i = route.heading[i]
+    fwd = jnp.stack([jnp.sin(psi_i), jnp.cos(psi_i)])
+    s = jnp.clip(route.s[i] + jnp.dot(p_xy - route.points[i], fwd), lo, hi)
+    # the lateral offset relative to the interpolated foot point
+    r_x = jnp.interp(s, route.s, route.points[:, 0])
+    r_z = jnp.interp(s, route.s, route.points[:, 1])
+    psi_s = jnp.interp(s, route.s, route.heading)
+    lateral = jnp.dot(p_xy - jnp.stack([r_x, r_z]), _right(psi_s))
+    return RouteMatch(
+        index=i,
+        s=s,
+        distance=jnp.sqrt(d2[i]),
+        lateral=lateral,
+        heading_error=wrap_angle(heading - psi_i),
+        widened=~any_narrow,
+        fallback=~any_wide,
+    )

@@ -1,0 +1,83 @@
+"""Motion models on the keyframe history: constant velocity (poses) and constant
+acceleration (speed along the path).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import jaxlie
+from jaxtyping import Array, ArrayLike, Float
+
+from jaxloc.geometry import ground_xy, menger_curvature
+from jaxloc.grp._config import GrpParams
+from jaxloc.grp._history import KeyframeHistory, history_last
+
+__all__ = ["constant_velocity", "constant_acceleration_speed", "path_distance", "history_curvature"]
+
+
+def constant_velocity(params: GrpParams, history: KeyframeHistory, t_query: Float[ArrayLike, ""]) -> jaxlie.SE3:
+    """Constant-twist extrapolation of the last two keyframes to `t_query` (s).
+
+    ``T_last · exp(α · log(T_prev⁻¹ T_last))`` with ``α = (t_query − t_last) / (t_last −
+    t_prev)``: the body-frame twist of the last interval held constant (exact on a
+    circular arc at constant speed). With a single keyframe it returns that keyframe.
+    """
+    T_last, t_last = history_last(history, 0)
+    T_prev, t_prev = history_last(history, 1)
+    dt_prev = t_last - t_prev
+    ok = (history.count >= 2) & (dt_prev > params.min_dt)
+    alpha = jnp.where(ok, (jnp.asarray(t_query, t_last.dtype) - t_last) / jnp.where(ok, dt_prev, 1.0), 0.0)
+    delta = (T_prev.inverse() @ T_last).log()
+    return T_last @ jaxlie.SE3.exp(alpha * delta)
+
+
+def constant_acceleration_speed(
+    params: GrpParams, history: KeyframeHistory, t_query: Float[ArrayLike, ""]
+) -> Float[Array, ""]:
+    """Speed (m/s) at `t_query` (s) from a constant-acceleration fit of the last keyframes.
+
+    The mean speeds of the last two keyframe intervals (camera-centre chord over
+    interval, m/s) are taken at the interval midpoints; their difference quotient is the
+    acceleration, clipped to ``±max_accel``. Two keyframes give a constant speed, one
+    gives 0. The result is clipped to ``[0, max_speed]`` (the car does not reverse).
+    """
+    _, t2 = history_last(history, 0)
+    _, t1 = history_last(history, 1)
+    _, t0 = history_last(history, 2)
+    p = history.T_world_cam.translation()
+    p0, p1, p2 = p[-3], p[-2], p[-1]
+    t_query = jnp.asarray(t_query, t2.dtype)
+
+    def rate(pa, pb, ta, tb):
+        dt = tb - ta
+        ok = dt > params.min_dt
+        return jnp.where(ok, jnp.linalg.norm(pb - pa) / jnp.where(ok, dt, 1.0), 0.0), ok
+
+    v_b, ok_b = rate(p1, p2, t1, t2)
+    v_a, ok_a = rate(p0, p1, t0, t1)
+    has_b = (history.count >= 2) & ok_b
+    has_a = (history.count >= 3) & ok_a & has_b
+    tm_a, tm_b = 0.5 * (t0 + t1), 0.5 * (t1 + t2)
+    accel = jnp.where(has_a, (v_b - v_a) / jnp.where(has_a, tm_b - tm_a, 1.0), 0.0)
+    accel = jnp.clip(accel, -params.max_accel, params.max_accel)
+    v = jnp.where(has_b, v_b + accel * (t_query - tm_b), 0.0)
+    return jnp.clip(v, 0.0, params.max_speed)
+
+
+def path_distance(params: GrpParams, history: KeyframeHistory, t_query: Float[ArrayLike, ""]) -> Float[Array, ""]:
+    """Distance (m) travelled from the last keyframe to `t_query` (s): speed × dt.
+
+    The speed is taken at the interval midpoint, which makes ``speed × dt`` the exact
+    integral of the constant-acceleration model.
+    """
+    _, t_last = history_last(history, 0)
+    t_query = jnp.asarray(t_query, t_last.dtype)
+    dt = jnp.maximum(t_query - t_last, 0.0)
+    return constant_acceleration_speed(params, history, t_last + 0.5 * dt) * dt
+
+
+def history_curvature(history: KeyframeHistory) -> Float[Array, ""]:
+    """Menger curvature (1/m) of the last three keyframe ground positions (0 with fewer)."""
+    xy = ground_xy(history.T_world_cam)
+    k = menger_curvature(xy[-3], xy[-2], xy[-1])
+    return jnp.where(history.count >= 3, k, 0.0)

@@ -1,0 +1,111 @@
+"""Configuration of the keyframe heuristics (the ``heuristics:`` YAML section)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+__all__ = ["HeuristicsConfig", "HeuristicsParams"]
+
+
+class HeuristicsParams(eqx.Module):
+    """Array-valued heuristics parameters (scalars; stack them to vmap over configs).
+
+    Switches (bool arrays): `enabled` (master; False = MDS: fixed threshold, no modes),
+    `use_confidence_threshold` (b), `use_low_confidence_mode` (c), `use_rest` (d),
+    `use_max_gap` (e), `use_turn_check` (a). Numbers: see :class:`HeuristicsConfig`
+    (angles here in radians).
+    """
+
+    enabled: Bool[Array, ""]
+    use_confidence_threshold: Bool[Array, ""]
+    use_low_confidence_mode: Bool[Array, ""]
+    use_rest: Bool[Array, ""]
+    use_max_gap: Bool[Array, ""]
+    use_turn_check: Bool[Array, ""]
+    fixed_threshold: Float[Array, ""]
+    turn_angle_rad: Float[Array, ""]
+    confidence_low: Float[Array, ""]
+    confidence_high: Float[Array, ""]
+    threshold_low: Float[Array, ""]
+    threshold_high: Float[Array, ""]
+    minimised_threshold: Float[Array, ""]
+    rest_speed: Float[Array, ""]
+    max_gap_s: Float[Array, ""]
+    low_confidence_max_gap_s: Float[Array, ""]
+    rest_max_gap_s: Float[Array, ""]
+
+
+@dataclasses.dataclass(frozen=True)
+class HeuristicsConfig:
+    """The ``heuristics:`` config section (issue 7, item 4).
+
+    - (a) `turn_angle_deg`: a new keyframe whose heading differs from the previous
+      keyframe's by more than this (deg) is infeasible for a car: it is replaced by the
+      prediction and the previous keyframe culled.
+    - (b) the keyframe threshold (mean flow, px) is the linear map of the frame's mean
+      confidence from [`confidence_low`, `confidence_high`] to [`threshold_low`,
+      `threshold_high`], clipped. `fixed_threshold` is used when (b) is off (MDS).
+    - (c) below `confidence_low` the low-confidence mode starts: keyframing minimised
+      (`minimised_threshold`, forced keyframes only every `low_confidence_max_gap_s`)
+      and culling disabled, until the confidence rises above `confidence_high`.
+    - (d) at rest (speed below `rest_speed`, m/s) keyframing is minimised the same way
+      (forced gap `rest_max_gap_s`; ``.inf`` disables it).
+    - (e) a keyframe is forced when `max_gap_s` (s) have passed since the last.
+    """
+
+    enabled: bool = True
+    use_confidence_threshold: bool = True
+    use_low_confidence_mode: bool = True
+    use_rest: bool = True
+    use_max_gap: bool = True
+    use_turn_check: bool = True
+    fixed_threshold: float = 2.4
+    turn_angle_deg: float = 40.0
+    confidence_low: float = 0.04
+    confidence_high: float = 0.1
+    threshold_low: float = 1.8
+    threshold_high: float = 2.4
+    minimised_threshold: float = 8.0
+    rest_speed: float = 0.3
+    max_gap_s: float = 0.25
+    low_confidence_max_gap_s: float = 1.0
+    rest_max_gap_s: float = 1.0
+
+    def __post_init__(self):
+        if not self.confidence_low < self.confidence_high:
+            raise ValueError(f"need confidence_low < confidence_high, got {self.confidence_low}, {self.confidence_high}")
+        if not 0.0 < self.turn_angle_deg <= 180.0:
+            raise ValueError(f"turn_angle_deg must be in (0, 180], got {self.turn_angle_deg}")
+        for name in ("max_gap_s", "low_confidence_max_gap_s", "rest_max_gap_s", "fixed_threshold", "minimised_threshold"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.rest_speed < 0.0:
+            raise ValueError(f"rest_speed must be >= 0, got {self.rest_speed}")
+
+    def to_params(self, dtype=jnp.float32) -> HeuristicsParams:
+        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        b = jnp.asarray
+        return HeuristicsParams(
+            enabled=b(self.enabled),
+            use_confidence_threshold=b(self.use_confidence_threshold),
+            use_low_confidence_mode=b(self.use_low_confidence_mode),
+            use_rest=b(self.use_rest),
+            use_max_gap=b(self.use_max_gap),
+            use_turn_check=b(self.use_turn_check),
+            fixed_threshold=f(self.fixed_threshold),
+            turn_angle_rad=f(math.radians(self.turn_angle_deg)),
+            confidence_low=f(self.confidence_low),
+            confidence_high=f(self.confidence_high),
+            threshold_low=f(self.threshold_low),
+            threshold_high=f(self.threshold_high),
+            minimised_threshold=f(self.minimised_threshold),
+            rest_speed=f(self.rest_speed),
+            max_gap_s=f(self.max_gap_s),
+            low_confidence_max_gap_s=f(self.low_confidence_max_gap_s),
+            rest_max_gap_s=f(self.rest_max_gap_s),
+        )
