@@ -24,3 +24,4 @@ from jaxloc.data._trajectory import (
     write_times as write_times,
     write_tum as write_tum,
 )
+from jaxloc.data._writer import SequenceWriter as SequenceWriter, write_sequence_dir as write_sequence_dir
