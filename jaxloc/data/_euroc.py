@@ -17,10 +17,11 @@ import cv2
 import numpy as np
 import yaml
 
-from jaxloc.data._common import check_times, find_route, read_floats, read_gray, read_meta, read_text, warn
+from jaxloc.data._common import check_times, find_route, read_gray, read_meta, read_text, warn
 from jaxloc.data._detect import euroc_mav_dir
-from jaxloc.data._poses import interpolate_poses, se3_from_tq, se3_inverse
+from jaxloc.data._poses import interpolate_poses, se3_inverse
 from jaxloc.data._sequence import SequenceSource
+from jaxloc.data._trajectory import read_euroc_gt, read_tum
 from jaxloc.errors import JaxlocError
 from jaxloc.geometry import Pinhole, StereoRig
 
@@ -96,38 +97,18 @@ def _read_data_csv(cam_dir: pathlib.Path) -> tuple[np.ndarray, list[pathlib.Path
 
 
 def _read_gt(mav: pathlib.Path, which: str) -> tuple[pathlib.Path, np.ndarray, np.ndarray] | None:
-    """(path, times in s (float64), T_world_body (M, 4, 4)) or None."""
+    """(path, times (s, float64), T_world_body (M, 4, 4)) or None when there is no GT."""
     csv_path = mav / "state_groundtruth_estimate0" / "data.csv"
     tum_path = mav.parent / "groundtruth_tum.txt"
     if which in ("auto", "csv") and csv_path.is_file():
-        ts, rows = [], []
-        for k, line in enumerate(read_text(csv_path, "GT file").splitlines(), 1):
-            if line.strip() and not line.lstrip().startswith("#"):
-                v = line.split(",")
-                try:
-                    ts.append(int(v[0]))
-                except ValueError:
-                    raise JaxlocError(csv_path, f"line {k}: timestamp must be an integer (ns)") from None
-                rows.append(read_floats(csv_path, ",".join(v[1:8]), k, 7))
-        if not rows:
-            raise JaxlocError(csv_path, "no GT rows")
-        t = np.asarray(ts, dtype=np.int64)
-        check_times(t, csv_path, 2)
-        r = np.stack(rows)  # p xyz, q wxyz
-        return csv_path, t, se3_from_tq(r[:, :3], r[:, [4, 5, 6, 3]])
-    if which in ("auto", "tum") and tum_path.is_file():
-        rows = []
-        for k, line in enumerate(read_text(tum_path, "GT file").splitlines(), 1):
-            if line.strip() and not line.lstrip().startswith("#"):
-                rows.append(read_floats(tum_path, line, k, 8))
-        if not rows:
-            raise JaxlocError(tum_path, "no GT rows")
-        r = np.stack(rows)
-        check_times(r[:, 0], tum_path)
-        return tum_path, r[:, 0], se3_from_tq(r[:, 1:4], r[:, 4:8])
-    if which != "auto":
+        traj = read_euroc_gt(csv_path)
+    elif which in ("auto", "tum") and tum_path.is_file():
+        traj = read_tum(tum_path)
+    elif which == "auto":
+        return None
+    else:
         raise JaxlocError(csv_path if which == "csv" else tum_path, "missing GT file")
-    return None
+    return pathlib.Path(traj.name), traj.timestamps, traj.as_matrices()
 
 
 def open_euroc(
@@ -181,15 +162,13 @@ def open_euroc(
             out.append(cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
         return out[0], out[1]
 
-    times_s = common.astype(np.float64) * 1e-9
+    # Split the ns so float64 seconds keep sub-µs resolution (as read_euroc_gt does).
+    times_s = (common // 1_000_000_000).astype(np.float64) + (common % 1_000_000_000).astype(np.float64) * 1e-9
     poses, gt_path = None, None
     found = _read_gt(mav, gt) if gt is not None else None
     if found is not None:
         gt_path, t_gt, T_w_b = found
-        if t_gt.dtype == np.int64:
-            T_w_b_img, _ = interpolate_poses(t_gt, T_w_b, common, tolerance=int(gt_tolerance_s * 1e9))
-        else:
-            T_w_b_img, _ = interpolate_poses(t_gt, T_w_b, times_s, tolerance=gt_tolerance_s)
+        T_w_b_img, _ = interpolate_poses(t_gt, T_w_b, times_s, tolerance=gt_tolerance_s)
         T_c0_rect0 = np.eye(4)
         T_c0_rect0[:3, :3] = rect["R1"].T
         poses = T_w_b_img @ c0["T_BS"] @ T_c0_rect0

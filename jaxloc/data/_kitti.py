@@ -14,9 +14,10 @@ import pathlib
 
 import numpy as np
 
-from jaxloc.data._common import check_times, find_route, read_floats, read_gray, read_meta, read_text, image_size
+from jaxloc.data._common import find_route, read_floats, read_gray, read_meta, read_text, image_size
 from jaxloc.data._poses import se3_inverse
 from jaxloc.data._sequence import SequenceSource
+from jaxloc.data._trajectory import read_kitti_poses, read_times
 from jaxloc.errors import JaxlocError
 from jaxloc.geometry import Pinhole, StereoRig
 
@@ -46,20 +47,6 @@ def _list_images(d: pathlib.Path) -> list[pathlib.Path]:
     if not files:
         raise JaxlocError(d, "no images (expected NNNNNN.png files)")
     return files
-
-
-def _read_pose_rows(path: pathlib.Path) -> np.ndarray:
-    """KITTI pose file -> (N, 4, 4) float64."""
-    rows = []
-    for k, line in enumerate(read_text(path, "poses file").splitlines(), 1):
-        if line.strip() and not line.lstrip().startswith("#"):
-            rows.append(read_floats(path, line, k, 12))
-    if not rows:
-        raise JaxlocError(path, "no poses")
-    T = np.zeros((len(rows), 4, 4))
-    T[:, :3, :] = np.stack(rows).reshape(-1, 3, 4)
-    T[:, 3, 3] = 1.0
-    return T
 
 
 def open_kitti(path: str | pathlib.Path, *, cameras: tuple[int, int] | None = None) -> SequenceSource:
@@ -105,11 +92,11 @@ def open_kitti(path: str | pathlib.Path, *, cameras: tuple[int, int] | None = No
     rig = StereoRig(Pinhole(fx, fy, cx, cy), baseline, h, w)
 
     times_path = root / "times.txt"
-    lines = [(k, s) for k, s in enumerate(read_text(times_path, "timestamps file times.txt").splitlines(), 1) if s.strip()]
-    times = np.array([read_floats(times_path, s, k, 1)[0] for k, s in lines], dtype=np.float64)
+    if not times_path.is_file():
+        raise JaxlocError(times_path, "missing timestamps file times.txt (one time in seconds a line)")
+    times = read_times(times_path)
     if len(times) != len(lefts):
         raise JaxlocError(times_path, f"has {len(times)} timestamps but {dl.name} has {len(lefts)} images")
-    check_times(times, times_path, lines[0][0] if lines else 1)
 
     poses, gt_path = None, None
     for cand in (root / "poses.txt", root.parent.parent / "poses" / f"{root.name}.txt"):
@@ -117,9 +104,10 @@ def open_kitti(path: str | pathlib.Path, *, cameras: tuple[int, int] | None = No
             gt_path = cand
             break
     if gt_path is not None:
-        T_w_c0 = _read_pose_rows(gt_path)
-        if len(T_w_c0) != len(lefts):
-            raise JaxlocError(gt_path, f"has {len(T_w_c0)} poses but {dl.name} has {len(lefts)} images")
+        n_rows = sum(1 for s in read_text(gt_path, "poses file").splitlines() if s.strip() and not s.lstrip().startswith("#"))
+        if n_rows != len(lefts):
+            raise JaxlocError(gt_path, f"has {n_rows} poses but {dl.name} has {len(lefts)} images")
+        T_w_c0 = read_kitti_poses(gt_path, times).as_matrices()
         if cl != 0 and "P0" in calib:
             # Rectified cameras differ by a translation t = K⁻¹ P[:, 3] (KITTI devkit).
             K_inv = np.linalg.inv(Pl[:, :3])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["se3_xyzrpy", "se3_inverse", "rebase", "interpolate_poses", "path_length", "se3_from_tq"]
+__all__ = ["se3_xyzrpy", "se3_inverse", "rebase", "interpolate_poses", "path_length"]
 
 
 def se3_xyzrpy(xyzrpy: np.ndarray) -> np.ndarray:
@@ -32,17 +32,6 @@ def se3_xyzrpy(xyzrpy: np.ndarray) -> np.ndarray:
     T[..., 2, 1] = cp * sr
     T[..., 2, 2] = cp * cr
     T[..., :3, 3] = v[..., :3]
-    T[..., 3, 3] = 1.0
-    return T
-
-
-def se3_from_tq(t: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
-    """(…, 4, 4) from translations (…, 3) and unit quaternions (…, 4) in x y z w order."""
-    t = np.asarray(t, dtype=np.float64)
-    q = np.asarray(q_xyzw, dtype=np.float64)
-    T = np.zeros(t.shape[:-1] + (4, 4))
-    T[..., :3, :3] = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(t.shape[:-1] + (3, 3))
-    T[..., :3, 3] = t
     T[..., 3, 3] = 1.0
     return T
 
