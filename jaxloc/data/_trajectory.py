@@ -63,10 +63,10 @@ class Trajectory:
     - `name`: where the trajectory came from (a file path, or a label); used in errors.
     """
 
-    timestamps: np.ndarray
-    positions: np.ndarray
-    quats_xyzw: np.ndarray
-    name: str = ""
+    timestamps: Float[ArrayLike, " N"]
+    positions: Float[ArrayLike, "N 3"]
+    quats_xyzw: Float[ArrayLike, "N 4"]
+    name: str | os.PathLike = ""
 
     def __post_init__(self):
         t = np.array(self.timestamps, dtype=np.float64).reshape(-1)
@@ -99,7 +99,7 @@ class Trajectory:
     def from_matrices(
         timestamps: Float[ArrayLike, " N"],
         T_world_cam: Float[ArrayLike, "N 4 4"] | Float[ArrayLike, "N 3 4"],
-        name: str = "",
+        name: str | os.PathLike = "",
     ) -> "Trajectory":
         """From (N, 4, 4) or KITTI-style (N, 3, 4) camera-to-world matrices.
 
@@ -113,7 +113,7 @@ class Trajectory:
         return Trajectory(np.asarray(timestamps, np.float64), T[:, :3, 3], q, name)
 
     @staticmethod
-    def from_se3(timestamps: Float[ArrayLike, " N"], T_world_cam: jaxlie.SE3, name: str = "") -> "Trajectory":
+    def from_se3(timestamps: Float[ArrayLike, " N"], T_world_cam: jaxlie.SE3, name: str | os.PathLike = "") -> "Trajectory":
         """From a batched jaxlie ``SE3`` (e.g. the scan's stacked poses), as float64 on the host."""
         wxyz_xyz = np.asarray(T_world_cam.wxyz_xyz, dtype=np.float64).reshape(-1, 7)
         return Trajectory(
@@ -443,8 +443,9 @@ def associate(
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     swap = b.size > a.size  # iterate over the shorter one, as evo does
     short, long_ = (a, b) if swap else (b, a)
-    j = np.clip(np.searchsorted(long_, short, side="right"), 0, long_.size - 1)
-    d_ub = long_[j] - short
+    # Candidates: the first later stamp (j) and the last earlier-or-equal one (j - 1).
+    j = np.searchsorted(long_, short, side="right")
+    d_ub = np.where(j < long_.size, long_[np.minimum(j, long_.size - 1)] - short, np.inf)
     d_lb = np.where(j > 0, short - long_[np.maximum(j - 1, 0)], np.inf)
     use_ub = (d_ub <= max_diff) & (d_ub < d_lb)
     use_lb = ~use_ub & (d_lb <= max_diff) & (d_lb <= d_ub)
