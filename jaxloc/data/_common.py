@@ -74,9 +74,9 @@ def to_gray_float(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
         else:
             img = cv2.cvtColor(img, code)
     if img.dtype == np.uint8:
-        return img.astype(np.float32) * np.float32(1.0 / 255.0)
+        return img.astype(np.float32) / np.float32(255.0)
     if img.dtype == np.uint16:
-        return img.astype(np.float32) * np.float32(1.0 / 65535.0)
+        return img.astype(np.float32) / np.float32(65535.0)
     if img.dtype in (np.float32, np.float64):
         return np.clip(img, 0.0, 1.0).astype(np.float32)
     raise JaxlocError(path, f"unsupported image dtype {img.dtype}")
