@@ -12,6 +12,7 @@ import dataclasses
 from typing import Literal
 
 import numpy as np
+from jaxtyping import ArrayLike, Float
 from scipy.spatial.transform import Rotation
 
 from jaxloc.data import Trajectory
@@ -74,8 +75,8 @@ class RpeResult:
 
 
 def pose_pairs(
-    positions: np.ndarray,
-    delta: float,
+    positions: Float[ArrayLike, "N 3"],
+    delta: int | float,
     delta_unit: DeltaUnit = "f",
     all_pairs: bool = False,
     rel_tol: float = 0.1,
@@ -89,6 +90,7 @@ def pose_pairs(
       all pairs: for each ``i`` the ``j > i`` whose path distance is nearest δ, kept if
       within ``rel_tol · δ``.
     """
+    positions = np.asarray(positions, np.float64)
     n = positions.shape[0]
     if delta_unit == "f":
         k = int(delta)
@@ -123,7 +125,7 @@ def pose_pairs(
 def rpe(
     gt: Trajectory,
     est: Trajectory,
-    delta: float = 1,
+    delta: int | float = 1,
     delta_unit: DeltaUnit = "f",
     relation: Relation = "trans",
     *,

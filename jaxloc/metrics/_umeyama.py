@@ -16,7 +16,7 @@ import dataclasses
 import jax.numpy as jnp
 import jaxlie
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import ArrayLike, Float
 
 from jaxloc.geometry import Sim3
 
@@ -105,9 +105,9 @@ def umeyama(
 
 
 def umeyama_sim3(
-    p_src: Float[Array, "N 3"],
-    p_dst: Float[Array, "N 3"],
-    weights: Float[Array, " N"] | None = None,
+    p_src: Float[ArrayLike, "N 3"],
+    p_dst: Float[ArrayLike, "N 3"],
+    weights: Float[ArrayLike, " N"] | None = None,
     with_scale: bool = True,
 ) -> Sim3:
     """JAX Umeyama: the :class:`Sim3` ``T`` minimising ``Σ w_i ‖p_dst_i − T(p_src_i)‖²``.
