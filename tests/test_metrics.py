@@ -265,29 +265,41 @@ def test_degenerate_alignment_errors():
     assert ate(gt.select(slice(0, 2)), est.select(slice(0, 2)), "none").n == 2
 
 
-def test_umeyama_sim3_jax_matches_numpy_and_weights(rng):
+def test_umeyama_sim3_jax_matches_numpy_weights_and_gradient(rng):
     x = rng.normal(size=(30, 3))
     R0 = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
     y = 0.8 * x @ R0.T + [0.5, -1.0, 2.0] + 0.05 * rng.normal(size=(30, 3))
     y_bad = y.copy()
     y_bad[20:] += 50.0  # outliers the weights switch off
     w = (np.arange(30) < 20).astype(np.float64)
+    A = align_trajectory(
+        Trajectory(np.arange(30.0), y, np.tile([0, 0, 0, 1.0], (30, 1))),
+        Trajectory(np.arange(30.0), x, np.tile([0, 0, 0, 1.0], (30, 1))),
+    )
+
+    @jax.jit
+    def everything(x, y, y_bad, w):
+        T_w = umeyama_sim3(x, y_bad, w)
+        T_1 = umeyama_sim3(x, y)
+        dscale_dy = jax.grad(lambda yy: umeyama_sim3(x, yy).scale)(y)
+        return T_w.as_matrix(), T_1.as_matrix(), T_1.apply(x), dscale_dy, A.as_sim3().as_matrix()
+
     with jax.enable_x64(True):
-        f = jax.jit(umeyama_sim3)
-        T = f(jnp.asarray(x), jnp.asarray(y_bad), jnp.asarray(w))
-        s, R, t = umeyama(x[:20], y[:20])
-        assert float(T.scale) == pytest.approx(s, rel=1e-10)
-        np.testing.assert_allclose(np.asarray(T.rotation.as_matrix()), R, atol=1e-10)
-        np.testing.assert_allclose(np.asarray(T.translation), t, atol=1e-10)
-        T1 = f(jnp.asarray(x), jnp.asarray(y), jnp.ones(30))
-        np.testing.assert_allclose(np.asarray(T1.apply(jnp.asarray(x))), umeyama(x, y)[0] * x @ umeyama(x, y)[1].T + umeyama(x, y)[2], atol=1e-10)
-        # Alignment -> Sim3 conversion agrees.
-        A = align_trajectory(
-            Trajectory(np.arange(30.0), y, np.tile([0, 0, 0, 1.0], (30, 1))),
-            Trajectory(np.arange(30.0), x, np.tile([0, 0, 0, 1.0], (30, 1))),
-        )
-        np.testing.assert_allclose(np.asarray(A.as_sim3().as_matrix()), A.as_matrix(), atol=1e-12)
-        np.testing.assert_allclose(np.asarray(T1.as_matrix()), A.as_matrix(), atol=1e-10)
+        M_w, M_1, y_fit, grad, M_A = map(np.asarray, everything(x, y, y_bad, jnp.asarray(w)))
+    s, R, t = umeyama(x[:20], y[:20])
+    np.testing.assert_allclose(M_w[:3], np.c_[s * R, t], atol=1e-10)
+    np.testing.assert_allclose(M_1, A.as_matrix(), atol=1e-10)
+    np.testing.assert_allclose(M_A, A.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(y_fit, A.apply(x), atol=1e-10)
+    # d scale / d y against central finite differences of the NumPy solver.
+    h = 1e-6
+    fd = np.zeros_like(y)
+    for k in np.ndindex(*y.shape):
+        yp, ym = y.copy(), y.copy()
+        yp[k] += h
+        ym[k] -= h
+        fd[k] = (umeyama(x, yp)[0] - umeyama(x, ym)[0]) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-8)
 
 
 # --------------------------------------------------------------------------- CLI
