@@ -263,9 +263,9 @@ def test_association_equals_evo(rng, longer):
     for max_diff, offset in [(0.01, 0.0), (0.005, 0.0), (0.01, 0.003)]:
         ia, ib = associate(a.timestamps, b.timestamps, max_diff, offset)
         ea, eb = sync.associate_trajectories(_evo(a), _evo(b), max_diff=max_diff, offset_2=offset)
-        if len(np.unique(ib)) == len(ib) and len(np.unique(ia)) == len(ia) and len(ea.timestamps) == len(ia):
-            np.testing.assert_array_equal(a.timestamps[ia], ea.timestamps)
-            np.testing.assert_array_equal(b.timestamps[ib], eb.timestamps)
+        # max_diff < half the smallest frame gap (0.03 s): evo is one-to-one too, so equal.
+        np.testing.assert_array_equal(a.timestamps[ia], ea.timestamps)
+        np.testing.assert_array_equal(b.timestamps[ib], eb.timestamps)
         assert np.all(np.abs(a.timestamps[ia] - b.timestamps[ib] - offset) <= max_diff + 1e-12)
         assert np.all(np.diff(ia) > 0) and np.all(np.diff(ib) > 0)
     # Something was matched and compared against evo for the default setting.
