@@ -82,9 +82,11 @@ class GroundAlignment(eqx.Module):
 def align_route(route: Route, alignment: GroundAlignment) -> Route:
     """The route mapped by `alignment`: points moved, headings rotated, lengths scaled."""
     pts = alignment.apply(route.points)
+    heading = route.heading + alignment.theta
+    heading = heading + (wrap_angle(heading[0]) - heading[0])  # start in [-π, π), still unwrapped
     return Route(
         points=pts.astype(route.points.dtype),
-        heading=(route.heading + alignment.theta).astype(route.heading.dtype),
+        heading=heading.astype(route.heading.dtype),
         s=(route.s * alignment.scale).astype(route.s.dtype),
         curvature=(route.curvature / alignment.scale).astype(route.curvature.dtype),
         count=route.count,

@@ -32,6 +32,10 @@ class GrpParams(eqx.Module):
       the prediction on the route polyline itself.
     - `heading_tol_rad`, `heading_tol_wide_rad`: match candidates (rad); the wide one is
       the fallback when no route point is within the narrow one.
+    - `match_refine_m`: after the heading filter has picked the branch, the match is the
+      nearest route point within this arc length (m) of the heading-filtered one (0 =
+      the paper's rule alone; a smoothed route lags the true heading where curvature
+      changes, which the pure rule turns into metres of along-track error).
     - `curvature_threshold`: Menger curvature (1/m) above which the GRP predicts.
     - `cgrp_factor`: fraction of the GRP displacement kept by CGRP (0.5 = halved).
     - `max_accel`: |a| bound of the constant-acceleration speed model (m/s²).
@@ -44,6 +48,7 @@ class GrpParams(eqx.Module):
     keep_lateral_offset: Bool[Array, ""]
     heading_tol_rad: Float[Array, ""]
     heading_tol_wide_rad: Float[Array, ""]
+    match_refine_m: Float[Array, ""]
     curvature_threshold: Float[Array, ""]
     cgrp_factor: Float[Array, ""]
     max_accel: Float[Array, ""]
@@ -70,7 +75,7 @@ class GrpConfig:
     - `polyline_precision`: OSRM encoded polyline precision (5 or 6); 0 = detect.
 
     Anticipation (scanned; see :class:`GrpParams`): `enabled`, `conservative`,
-    `keep_lateral_offset`, `heading_tol_deg` (1°), `heading_tol_wide_deg`,
+    `keep_lateral_offset`, `heading_tol_deg` (1°), `heading_tol_wide_deg`, `match_refine_m` (m),
     `curvature_threshold` (0.05 1/m), `cgrp_factor` (0.5), `max_accel` (m/s²),
     `max_speed` (m/s), `min_dt` (s).
     """
@@ -87,6 +92,7 @@ class GrpConfig:
     polyline_precision: int = 0
     heading_tol_deg: float = 1.0
     heading_tol_wide_deg: float = 10.0
+    match_refine_m: float = 5.0
     curvature_threshold: float = 0.05
     cgrp_factor: float = 0.5
     max_accel: float = 4.0
@@ -109,8 +115,8 @@ class GrpConfig:
         for name in ("direction_distance_m", "max_start_distance_m", "swap_check_km", "max_speed", "min_dt"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.max_accel < 0.0 or self.curvature_threshold < 0.0:
-            raise ValueError("max_accel and curvature_threshold must be >= 0")
+        if self.max_accel < 0.0 or self.curvature_threshold < 0.0 or self.match_refine_m < 0.0:
+            raise ValueError("max_accel, curvature_threshold and match_refine_m must be >= 0")
 
     def to_params(self, dtype=jnp.float32) -> GrpParams:
         """The scanned part as arrays (degrees converted to radians)."""
@@ -121,6 +127,7 @@ class GrpConfig:
             keep_lateral_offset=jnp.asarray(self.keep_lateral_offset),
             heading_tol_rad=f(math.radians(self.heading_tol_deg)),
             heading_tol_wide_rad=f(math.radians(self.heading_tol_wide_deg)),
+            match_refine_m=f(self.match_refine_m),
             curvature_threshold=f(self.curvature_threshold),
             cgrp_factor=f(self.cgrp_factor),
             max_accel=f(self.max_accel),

@@ -18,6 +18,7 @@ import os
 import warnings
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import jaxlie
 import numpy as np
@@ -29,6 +30,10 @@ from jaxloc.grp._config import GrpConfig
 from jaxloc.grp._projection import LocalProjection, geodesic_distance_m
 from jaxloc.grp._readers import read_route_latlon
 from jaxloc.grp._route import Route, prepare_route
+
+# host-side, once per run: one compiled call instead of dozens of eager dispatches
+_align_route = jax.jit(align_route)
+_initial_heading = jax.jit(initial_heading)
 
 __all__ = ["RouteGeo", "LoadedRoute", "load_route", "load_route_for_sequence", "empty_route", "check_route_start"]
 
@@ -157,7 +162,7 @@ def load_route(
         raise JaxlocError(path, str(e)) from None
     n = int(route.count)
     pts = np.asarray(route.points[:n], np.float64)
-    h_route, moved = initial_heading(jnp.asarray(pts), cfg.direction_distance_m)
+    h_route, moved = _initial_heading(jnp.asarray(pts), cfg.direction_distance_m)
     if not bool(moved):
         raise JaxlocError(path, "route has no extent (all points coincide)")
     anchor_local = np.zeros(2) if start_latlon is not None else pts[0]
@@ -175,7 +180,7 @@ def load_route(
         start_latlon=start_latlon,
         start_distance_m=start_distance,
     )
-    return LoadedRoute(align_route(route, alignment), geo)
+    return LoadedRoute(_align_route(route, alignment), geo)
 
 
 def load_route_for_sequence(

@@ -5,7 +5,9 @@ keyframe's, the match is the nearest candidate by Euclidean distance. The headin
 filter is what picks the right branch where the route passes a place twice (a U-turn,
 a crossing). With a fixed N this is a masked argmin; no candidate within the narrow
 tolerance widens it (flagged), and none within the wide one falls back to the nearest
-point of all (flagged too).
+point of all (flagged too). The heading-filtered point then only selects the branch:
+the match is the nearest point within `match_refine_m` of arc length of it, since a
+smoothed route's heading lags the vehicle's where the curvature changes.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class RouteMatch(eqx.Module):
     **Fields:**
 
     - `index`: () matched route point.
+    - `index_heading`: () the nearest heading-compatible point (the branch choice).
     - `s`: () arc length (m) of the foot point, refined between the neighbours of `index`.
     - `distance`: () Euclidean distance (m) from the pose to route point `index`.
     - `lateral`: () signed offset (m) of the pose from the route at `s`, positive to the
@@ -37,6 +40,7 @@ class RouteMatch(eqx.Module):
     """
 
     index: Int[Array, ""]
+    index_heading: Int[Array, ""]
     s: Float[Array, ""]
     distance: Float[Array, ""]
     lateral: Float[Array, ""]
@@ -63,7 +67,10 @@ def match_route(
     wide = valid & (dpsi <= params.heading_tol_wide_rad)
     any_narrow, any_wide = jnp.any(narrow), jnp.any(wide)
     cand = jnp.where(any_narrow, narrow, jnp.where(any_wide, wide, valid))
-    i = jnp.argmin(jnp.where(cand, d2, jnp.inf)).astype(jnp.int32)
+    i0 = jnp.argmin(jnp.where(cand, d2, jnp.inf))
+    # the heading filter picks the branch; the nearest point along that branch wins
+    near = valid & (jnp.abs(route.s - route.s[i0]) <= params.match_refine_m)
+    i = jnp.argmin(jnp.where(near, d2, jnp.inf)).astype(jnp.int32)
     # foot point on the local tangent, kept between the neighbouring samples
     last = jnp.maximum(route.count - 1, 0)
     lo = route.s[jnp.maximum(i - 1, 0)]
@@ -78,6 +85,7 @@ def match_route(
     lateral = jnp.dot(p_xy - jnp.stack([r_x, r_z]), _right(psi_s))
     return RouteMatch(
         index=i,
+        index_heading=i0.astype(jnp.int32),
         s=s,
         distance=jnp.sqrt(d2[i]),
         lateral=lateral,

@@ -31,6 +31,11 @@ class LocalProjection:
     lat0: float
     lon0: float
 
+    def __post_init__(self):
+        # plain floats: hashable for the transformer cache, and repr() fit for a PROJ string
+        object.__setattr__(self, "lat0", float(self.lat0))
+        object.__setattr__(self, "lon0", float(self.lon0))
+
     def to_local(self, latlon: np.ndarray) -> np.ndarray:
         """(M, 2) (lat, lon) deg → (M, 2) (east, north) m."""
         latlon = np.asarray(latlon, np.float64).reshape(-1, 2)

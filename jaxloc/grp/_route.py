@@ -97,9 +97,10 @@ def smooth(xy: np.ndarray, window: int) -> np.ndarray:
 def route_headings(xy: np.ndarray) -> np.ndarray:
     """Unwrapped heading (rad, from +z toward +x) at each point of (M, 2) ``(x, z)``.
 
-    Central differences inside, one-sided at the ends.
+    Central differences inside, second-order one-sided ones at the ends.
     """
-    d = np.gradient(np.asarray(xy, np.float64), axis=0)
+    xy = np.asarray(xy, np.float64)
+    d = np.gradient(xy, axis=0, edge_order=2 if len(xy) >= 3 else 1)
     return np.unwrap(np.arctan2(d[:, 0], d[:, 1]))
 
 
@@ -129,7 +130,7 @@ def prepare_route(
         )
     s = _arc_length(dense)
     heading = route_headings(dense)
-    curvature = np.gradient(heading, s)
+    curvature = np.gradient(heading, s, edge_order=2 if n >= 3 else 1)
     pad = size - n
     return Route(
         points=jnp.asarray(np.concatenate([dense, np.repeat(dense[-1:], pad, 0)]), dtype),
