@@ -1,0 +1,341 @@
+"""Training loop of the correspondence network: data, AdamW, checkpoints, logs.
+
+Deterministic by seed: the batch of step s is drawn from ``default_rng([seed, s])``,
+so a resumed run sees the same data as an uninterrupted one. A run directory holds
+``config.yaml`` (resolved), ``checkpoint.eqx`` + ``checkpoint.json`` (model and
+optimiser, written every `checkpoint_every_s` seconds and at the end), ``best.eqx`` +
+``best.json`` (weights with the lowest validation EPE, the file to ship),
+``log.jsonl`` (one JSON object per logged step / validation) and ``loss.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import pathlib
+import queue
+import sys
+import threading
+import time
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxloc.config import config_to_dict, dump_config
+from jaxloc.errors import JaxlocError
+from jaxloc.io import atomic_write_bytes, atomic_write_text
+from jaxloc.net._config import NetConfig
+from jaxloc.net._losses import Batch, flow_losses
+from jaxloc.net._model import CorrespondenceNet
+from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
+from jaxloc.net._weights import load_weights, save_weights
+
+__all__ = ["DataConfig", "TrainConfig", "make_batch", "make_optimizer", "make_train_step", "train", "validation_pairs"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Where training pairs come from.
+
+    - `source`: "pairs" (procedural layered pairs with exact flow, :mod:`jaxloc.net._pairs`),
+      "synth" (clips of the rain city renderer, :mod:`jaxloc.synth`), or "mix" (both,
+      `synth_fraction` of each batch from the renderer).
+    - `height`, `width`: image size (multiples of 8). `stereo_fraction`: share of
+      left→right pairs (the rest are temporal). `presets` / `preset_weights`: weather.
+    - `max_disparity`, `max_motion` (px), `max_objects`: ranges of the procedural pairs.
+    - `step_fraction_min`: per pair, each iteration adopts a random fraction in
+      [min, 1] of its revision, imitating BA (so the residual input is exercised).
+    """
+
+    source: str = "pairs"
+    height: int = 96
+    width: int = 320
+    stereo_fraction: float = 0.5
+    presets: tuple[str, ...] = PRESETS
+    preset_weights: tuple[float, ...] = (0.4, 0.2, 0.25, 0.15)
+    max_disparity: float = 40.0
+    max_motion: float = 24.0
+    max_objects: int = 4
+    step_fraction_min: float = 0.5
+    synth_fraction: float = 0.5
+
+    def __post_init__(self):
+        if self.source not in ("pairs", "synth", "mix"):
+            raise ValueError(f"data.source must be pairs, synth or mix, got {self.source!r}")
+        if self.height % 8 or self.width % 8:
+            raise ValueError(f"data.height and data.width must be divisible by 8, got {self.height}x{self.width}")
+        if len(self.presets) != len(self.preset_weights):
+            raise ValueError("data.presets and data.preset_weights must have the same length")
+        unknown = [p for p in self.presets if p not in PRESETS]
+        if unknown:
+            raise ValueError(f"unknown preset(s) {unknown}; known: {list(PRESETS)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """`jaxloc train` configuration (``configs/train_*.yaml``)."""
+
+    seed: int = 0
+    steps: int = 3000
+    batch: int = 6
+    iters: int = 5
+    gamma: float = 0.8
+    conf_weight: float = 1.0
+    lr: float = 4e-4
+    weight_decay: float = 1e-4
+    warmup: int = 100
+    final_lr_fraction: float = 0.05
+    clip_norm: float = 1.0
+    log_every: int = 10
+    val_every: int = 200
+    val_pairs: int = 16
+    checkpoint_every_s: float = 180.0
+    name: str = "small"
+    net: NetConfig = NetConfig()
+    data: DataConfig = DataConfig()
+
+
+def _draw_pair(rng: np.random.Generator, d: DataConfig, kind: str | None = None, preset: str | None = None):
+    w = np.asarray(d.preset_weights, float)
+    preset = preset or d.presets[int(rng.choice(len(d.presets), p=w / w.sum()))]
+    kind = kind or ("stereo" if rng.uniform() < d.stereo_fraction else "motion")
+    return sample_pair(rng, d.height, d.width, kind, preset, d.max_disparity, d.max_motion, d.max_objects)
+
+
+def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
+    """The (deterministic) training batch of `step` as NumPy arrays."""
+    rng = np.random.default_rng([cfg.seed, step])
+    d = cfg.data
+    if d.source != "pairs":
+        raise JaxlocError("data.source", f"{d.source!r} needs jaxloc.synth.ClipSampler, not wired in yet; use 'pairs'")
+    pairs = [_draw_pair(rng, d) for _ in range(cfg.batch)]
+    return {
+        "image1": np.stack([p.image1 for p in pairs]),
+        "image2": np.stack([p.image2 for p in pairs]),
+        "flow": np.stack([p.flow for p in pairs]),
+        "valid": np.stack([p.valid for p in pairs]),
+        "step_fraction": rng.uniform(d.step_fraction_min, 1.0, cfg.batch).astype(np.float32),
+    }
+
+
+def validation_pairs(cfg: DataConfig, n: int, preset: str, seed: int = 10_000):
+    """`n` held-out pairs (half stereo, half motion) of `preset`, fixed seeds ``seed + i``."""
+    out = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, PRESETS.index(preset), i])
+        out.append(sample_pair(rng, cfg.height, cfg.width, KINDS[i % 2], preset, cfg.max_disparity, cfg.max_motion, cfg.max_objects))
+    return out
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    """AdamW with linear warm-up, cosine decay and global-norm clipping."""
+    sched = optax.warmup_cosine_decay_schedule(
+        0.0, cfg.lr, max(cfg.warmup, 1), max(cfg.steps, cfg.warmup + 1), end_value=cfg.lr * cfg.final_lr_fraction
+    )
+    return optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adamw(sched, weight_decay=cfg.weight_decay))
+
+
+def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
+    """Jitted ``step(model, opt_state, batch) -> (model, opt_state, metrics)``."""
+
+    @eqx.filter_jit
+    def step(model, opt_state, batch: Batch):
+        (loss, metrics), grads = eqx.filter_value_and_grad(flow_losses, has_aux=True)(
+            model, batch, cfg.iters, cfg.gamma, cfg.conf_weight
+        )
+        updates, opt_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
+        model = eqx.apply_updates(model, updates)
+        metrics["grad_norm"] = optax.global_norm(grads)
+        return model, opt_state, metrics
+
+    return step
+
+
+def _to_batch(b: dict[str, np.ndarray]) -> Batch:
+    return Batch(**{k: jnp.asarray(v) for k, v in b.items()})
+
+
+class _Prefetch:
+    """Generates the batches of steps start..end-1 in a background thread, in order."""
+
+    def __init__(self, cfg: TrainConfig, start: int, end: int, depth: int = 3):
+        self.q: queue.Queue = queue.Queue(depth)
+        self.t = threading.Thread(target=self._run, args=(cfg, start, end), daemon=True)
+        self.t.start()
+
+    def _run(self, cfg, start, end):
+        for s in range(start, end):
+            try:
+                self.q.put((s, make_batch(cfg, s)))
+            except Exception as e:  # surface in the main thread
+                self.q.put((s, e))
+                return
+
+    def get(self):
+        s, b = self.q.get()
+        if isinstance(b, Exception):
+            raise b
+        return s, b
+
+
+def _save_checkpoint(out: pathlib.Path, model, opt_state, step: int, extra: dict[str, Any]) -> None:
+    buf = io.BytesIO()
+    eqx.tree_serialise_leaves(buf, (model, opt_state))
+    atomic_write_bytes(out / "checkpoint.eqx", buf.getvalue())
+    atomic_write_text(out / "checkpoint.json", json.dumps({"step": step, **extra}, indent=2) + "\n")
+
+
+def _plot(out: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines() if l.strip()]
+    tr = [r for r in rows if r.get("kind") == "train"]
+    va = [r for r in rows if r.get("kind") == "val"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    if tr:
+        s = [r["step"] for r in tr]
+        ax[0].plot(s, [r["loss"] for r in tr], lw=0.8, label="loss")
+        ax[0].plot(s, [r["epe"] for r in tr], lw=0.8, label="train EPE (px)")
+    for key in ("val_clear_epe", "val_heavy_rain_epe"):
+        if va:
+            ax[1].plot([r["step"] for r in va], [r[key] for r in va], marker="o", label=key)
+    for a in ax:
+        a.set_xlabel("step")
+        a.set_yscale("log")
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(out / "loss.png", buf.getvalue())
+
+
+def _validate(model, cfg: TrainConfig, val: dict[str, list]) -> dict[str, float]:
+    from jaxloc.net._model import predict_flow
+
+    res = {}
+    for preset, pairs in val.items():
+        i1 = jnp.asarray(np.stack([p.image1 for p in pairs]))
+        i2 = jnp.asarray(np.stack([p.image2 for p in pairs]))
+        flow, conf, _ = predict_flow(model, i1, i2, cfg.iters)
+        gt = np.stack([p.flow for p in pairs])
+        v = np.stack([p.valid for p in pairs])
+        epe = np.linalg.norm(np.asarray(flow) - gt, axis=-1)
+        res[f"val_{preset}_epe"] = float(epe[v].mean())
+        res[f"val_{preset}_conf"] = float(np.asarray(conf).mean())
+    return res
+
+
+def train(
+    cfg: TrainConfig,
+    out: str | os.PathLike,
+    resume: bool = False,
+    init_from: str | os.PathLike | None = None,
+    command: str = "",
+    progress: bool = True,
+    max_seconds: float | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) into run directory `out`; returns the final metrics.
+
+    `resume` continues from ``out/checkpoint.eqx`` (same config required); `init_from`
+    starts from a weights file instead of random initialisation; `max_seconds` stops
+    early (after a checkpoint) so long runs can be split into sessions.
+    """
+    from tqdm import tqdm
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    optim = make_optimizer(cfg)
+    model = CorrespondenceNet(cfg.net, jax.random.PRNGKey(cfg.seed))
+    if init_from is not None:
+        loaded, _ = load_weights(init_from)
+        if loaded.cfg != cfg.net:
+            raise JaxlocError(init_from, f"network config {loaded.cfg} differs from the training config's {cfg.net}")
+        model = loaded
+    opt_state = optim.init(eqx.filter(model, eqx.is_array))
+    start = 0
+    best = {"val_epe": float("inf"), "step": -1}
+    ck = out / "checkpoint.eqx"
+    if resume:
+        if not ck.is_file():
+            raise JaxlocError(ck, "no checkpoint to resume from")
+        saved = json.loads((out / "checkpoint.json").read_text())
+        if saved.get("config") != config_to_dict(cfg):
+            raise JaxlocError(out / "checkpoint.json", "checkpoint was written with a different config; resume with the run's config.yaml")
+        try:
+            with open(ck, "rb") as f:
+                model, opt_state = eqx.tree_deserialise_leaves(f, (model, opt_state))
+        except Exception as e:
+            raise JaxlocError(ck, f"corrupt checkpoint: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+        start = int(saved["step"])
+        best = saved.get("best", best)
+    elif ck.exists():
+        raise JaxlocError(out, "run directory already has a checkpoint; pass --resume or choose another --out")
+    dump_config(cfg, out / "config.yaml")
+    print(f"jaxloc train: seed={cfg.seed} steps={start}->{cfg.steps} out={out}", file=sys.stderr)
+
+    step_fn = make_train_step(cfg, optim)
+    vcfg = cfg.data
+    val = {p: validation_pairs(vcfg, cfg.val_pairs, p) for p in ("clear", "heavy_rain")}
+    log = open(out / "log.jsonl", "a", encoding="utf-8")
+    prefetch = _Prefetch(cfg, start, cfg.steps)
+    t_start = time.time()
+    t_ck = time.time()
+    extra = lambda: {"config": config_to_dict(cfg), "best": best, "command": command}
+    bar = tqdm(total=cfg.steps, initial=start, disable=not progress, dynamic_ncols=True, file=sys.stderr)
+    metrics: dict[str, Any] = {}
+    step = start
+    ema = None
+    try:
+        while step < cfg.steps:
+            s, b = prefetch.get()
+            model, opt_state, m = step_fn(model, opt_state, _to_batch(b))
+            step = s + 1
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                m = {k: float(v) for k, v in m.items()}
+                ema = m if ema is None else {k: 0.9 * ema[k] + 0.1 * m[k] for k in m}
+                log.write(json.dumps({"kind": "train", "step": step, "time_s": round(time.time() - t_start, 1), **m}) + "\n")
+                log.flush()
+                bar.set_postfix(loss=f"{ema['loss']:.3f}", epe=f"{ema['epe']:.2f}", conf=f"{ema['conf_mean']:.2f}")
+            bar.update(step - bar.n)
+            if step % cfg.val_every == 0 or step == cfg.steps:
+                v = _validate(model, cfg, val)
+                v["step"] = step
+                log.write(json.dumps({"kind": "val", **v}) + "\n")
+                log.flush()
+                score = v["val_clear_epe"] + v["val_heavy_rain_epe"]
+                if score < best["val_epe"]:
+                    best = {"val_epe": score, "step": step, **v}
+                    save_weights(
+                        out / "best.eqx",
+                        model,
+                        {"name": cfg.name, "steps": step, "seed": cfg.seed, "metrics": v, "train_config": config_to_dict(cfg), "command": command},
+                    )
+                _plot(out)
+            timeout = max_seconds is not None and time.time() - t_start > max_seconds
+            if time.time() - t_ck > cfg.checkpoint_every_s or step == cfg.steps or timeout:
+                _save_checkpoint(out, model, opt_state, step, extra())
+                t_ck = time.time()
+                if timeout:
+                    break
+        metrics = {"step": step, "best": best}
+    except KeyboardInterrupt:
+        _save_checkpoint(out, model, opt_state, step, extra())
+        raise
+    finally:
+        bar.close()
+        log.close()
+    save_weights(out / "last.eqx", model, {"name": cfg.name, "steps": step, "seed": cfg.seed, "train_config": config_to_dict(cfg), "command": command})
+    if (out / "log.jsonl").stat().st_size:
+        _plot(out)
+    return metrics
