@@ -139,6 +139,20 @@ def test_missing_frames_are_skipped_with_a_warning(traversal, calib):
     root, _ = traversal
     for side in ("left", "right"):
         (root / "stereo" / side / f"{IMG_US[3]}.png").unlink()
-    with pytest.warns(SequenceWarning, match="1 of 6 stereo frames have no images"):
+    with pytest.warns(SequenceWarning) as record:
         seq = open_sequence(root, models_dir=calib / "models")
+    assert any("1 of 6 stereo frames have no images" in str(w.message) for w in record)
     np.testing.assert_array_equal(seq.times, np.delete(IMG_US, 3) * 1e-6)
+
+
+def test_info_on_a_traversal(traversal, calib, capsys):
+    from jaxloc.cli.main import main
+
+    root, _ = traversal
+    assert main(["info", str(root), "--models-dir", str(calib / "models"), "--check"]) == 0
+    out, err = capsys.readouterr()
+    assert "robotcar" in out and "0.240 m" in out and "frames      6" in out
+    assert err.strip().splitlines() == [
+        f"jaxloc: warning: {calib / 'models'}: no distortion LUT for stereo_wide_left/stereo_wide_right: "
+        "treating images as rectified"
+    ]

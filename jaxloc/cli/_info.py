@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 
 import numpy as np
 
-from jaxloc.data import FORMATS, open_sequence
+from jaxloc.data import FORMATS, SequenceWarning, open_sequence
 
 
 def add_parser(subparsers) -> None:
@@ -32,6 +33,20 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Loader warnings (skipped frames, no LUT) become "jaxloc: warning:" lines after the
+    # report; on an error only the one error line is printed.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SequenceWarning)
+        code = _run(args)
+    for w in caught:
+        if issubclass(w.category, SequenceWarning):
+            print(f"jaxloc: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
     options = {}
     if args.models_dir is not None:
         options["models_dir"] = args.models_dir

@@ -11,6 +11,7 @@ import os
 import pathlib
 import struct
 import warnings
+import zlib
 
 import cv2
 import numpy as np
@@ -82,6 +83,33 @@ def to_gray_float(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
     raise JaxlocError(path, f"unsupported image dtype {img.dtype}")
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_problem(data: bytes) -> str | None:
+    """What is structurally wrong with PNG bytes (truncation, bad chunk CRC), or None.
+
+    Checked before decoding because libpng reports such errors by printing to stderr,
+    which would break the one-line error contract of the command line.
+    """
+    if data[:8] != _PNG_SIGNATURE:
+        return "not a PNG file (bad signature)"
+    pos, n = 8, len(data)
+    while pos + 12 <= n:
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind = data[pos + 4 : pos + 8]
+        end = pos + 12 + length
+        if end > n:
+            return f"truncated PNG ({n} bytes, chunk {kind.decode('latin-1')!r} needs {end})"
+        (crc,) = struct.unpack(">I", data[end - 4 : end])
+        if zlib.crc32(data[pos + 4 : end - 4]) != crc:
+            return f"corrupt PNG (checksum mismatch in chunk {kind.decode('latin-1')!r})"
+        if kind == b"IEND":
+            return None
+        pos = end
+    return f"truncated PNG ({n} bytes, no IEND chunk)"
+
+
 def imread_raw(path: str | os.PathLike) -> np.ndarray:
     """Decode an image file unchanged (bit depth and channels kept); errors name the file."""
     path = os.fspath(path)
@@ -91,6 +119,10 @@ def imread_raw(path: str | os.PathLike) -> np.ndarray:
         raise JaxlocError(path, "image file is missing") from None
     except OSError as e:
         raise JaxlocError(path, f"cannot read image: {e.strerror or e}") from None
+    if path.lower().endswith(".png"):
+        problem = png_problem(data.tobytes()) if data.size else "empty file"
+        if problem:
+            raise JaxlocError(path, f"cannot decode image: {problem}")
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise JaxlocError(path, "cannot decode image (corrupt or not an image file)")
