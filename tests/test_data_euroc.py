@@ -145,3 +145,25 @@ def test_missing_image_row_is_skipped_with_a_warning(euroc, tmp_path):
     with pytest.warns(SequenceWarning, match="1 listed image"):
         seq = open_sequence(mav)  # mav0 itself works too
     assert len(seq) == 20
+
+
+def test_asl_groundtruth_csv_is_preferred_and_matches_tum(euroc, tmp_path):
+    mav = tmp_path / "mav0"
+    for cam in ("cam0", "cam1"):
+        (mav / cam).mkdir(parents=True)
+        for name in ("sensor.yaml", "data.csv"):
+            (mav / cam / name).write_text((euroc / "mav0" / cam / name).read_text())
+        (mav / cam / "data").symlink_to(euroc / "mav0" / cam / "data")
+    tum = np.loadtxt(euroc / "groundtruth_tum.txt")
+    (mav / "state_groundtruth_estimate0").mkdir()
+    lines = ["#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x"]
+    for r in tum:
+        q = r[[7, 4, 5, 6]]  # TUM xyzw -> ASL wxyz
+        lines.append(f"{int(round(r[0] * 1e6)) * 1000}," + ",".join(f"{v:.9f}" for v in (*r[1:4], *q)) + ",0.0")
+    (mav / "state_groundtruth_estimate0" / "data.csv").write_text("\n".join(lines) + "\n")
+    (tmp_path / "groundtruth_tum.txt").write_text((euroc / "groundtruth_tum.txt").read_text())
+    from_csv = open_sequence(tmp_path)
+    from_tum = open_sequence(tmp_path, gt="tum")
+    assert from_csv.gt_path.name == "data.csv" and from_tum.gt_path.name == "groundtruth_tum.txt"
+    np.testing.assert_allclose(from_csv.poses, from_tum.poses, atol=1e-7)
+    assert open_sequence(tmp_path, gt=None).poses is None

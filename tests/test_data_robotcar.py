@@ -156,3 +156,16 @@ def test_info_on_a_traversal(traversal, calib, capsys):
         f"jaxloc: warning: {calib / 'models'}: no distortion LUT for stereo_wide_left/stereo_wide_right: "
         "treating images as rectified"
     ]
+
+
+def test_gt_that_does_not_cover_the_selection_is_dropped_with_a_warning(tmp_path, calib):
+    root = tmp_path / "t"
+    ins_us = INS_US[:9]  # ends at T0 + 120 ms; with the 50 ms tolerance it covers images 0..2
+    write_robotcar_dir(root, IMG_US, ins_us, _ins_motion(ins_us))
+    with pytest.warns(SequenceWarning) as record:
+        seq = open_sequence(root, models_dir=calib / "models")
+    assert seq.poses is None
+    assert any("ground truth covers frames 0..2 of the 6 selected" in str(w.message) for w in record)
+    with pytest.warns(SequenceWarning):
+        head = open_sequence(root, models_dir=calib / "models", max_frames=3)
+    assert head.poses is not None and head.poses.shape == (3, 4, 4)

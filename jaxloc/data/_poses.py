@@ -8,12 +8,13 @@ result (already relative to the first frame) to the rest of jaxloc.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Bool, Float, Real
 from scipy.spatial.transform import Rotation
 
 __all__ = ["se3_xyzrpy", "se3_inverse", "rebase", "interpolate_poses", "path_length"]
 
 
-def se3_xyzrpy(xyzrpy: np.ndarray) -> np.ndarray:
+def se3_xyzrpy(xyzrpy: Float[np.ndarray, "*batch 6"]) -> Float[np.ndarray, "*batch 4 4"]:
     """(…, 4, 4) from (…, 6) ``x y z roll pitch yaw`` (m, rad): ``[Rz(yaw)·Ry(pitch)·Rx(roll) | t]``.
 
     This is the RobotCar SDK's ``build_se3_transform`` convention (extrinsics, INS poses).
@@ -36,7 +37,7 @@ def se3_xyzrpy(xyzrpy: np.ndarray) -> np.ndarray:
     return T
 
 
-def se3_inverse(T: np.ndarray) -> np.ndarray:
+def se3_inverse(T: Float[np.ndarray, "*batch 4 4"]) -> Float[np.ndarray, "*batch 4 4"]:
     """Inverse of rigid (…, 4, 4) transforms."""
     T = np.asarray(T, dtype=np.float64)
     R = T[..., :3, :3]
@@ -48,20 +49,23 @@ def se3_inverse(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def rebase(T_w_c: np.ndarray) -> np.ndarray:
+def rebase(T_w_c: Float[np.ndarray, "N 4 4"]) -> Float[np.ndarray, "N 4 4"]:
     """Poses (N, 4, 4) re-expressed in the frame of the first: ``T_c0_ck = T_w_c0⁻¹ · T_w_ck``."""
     return se3_inverse(T_w_c[0])[None] @ T_w_c
 
 
-def path_length(T_w_c: np.ndarray) -> float:
+def path_length(T_w_c: Float[np.ndarray, "N 4 4"]) -> float:
     """Length (m) of the polyline through the positions of poses (N, 4, 4)."""
     p = np.asarray(T_w_c)[:, :3, 3]
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
 
 
 def interpolate_poses(
-    t_src: np.ndarray, T_src: np.ndarray, t_query: np.ndarray, tolerance: float | int = 0
-) -> tuple[np.ndarray, np.ndarray]:
+    t_src: Real[np.ndarray, " M"],
+    T_src: Float[np.ndarray, "M 4 4"],
+    t_query: Real[np.ndarray, " N"],
+    tolerance: float | int = 0,
+) -> tuple[Float[np.ndarray, "N 4 4"], Bool[np.ndarray, " N"]]:
     """Poses at ``t_query`` from samples ``(t_src (M,), T_src (M, 4, 4))``.
 
     Translation is interpolated linearly and rotation by slerp, both with the real time

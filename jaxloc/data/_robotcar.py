@@ -21,6 +21,7 @@ import pathlib
 
 import cv2
 import numpy as np
+from jaxtyping import Shaped
 
 from jaxloc.data._common import (
     check_times,
@@ -55,7 +56,7 @@ _PAIRS = {
 }
 
 
-def demosaic_gbrg(raw: np.ndarray) -> np.ndarray:
+def demosaic_gbrg(raw: Shaped[np.ndarray, "H W"]) -> Shaped[np.ndarray, "H W 3"]:
     """(H, W, 3) BGR from a (H, W) raw GBRG Bayer image (uint8 or uint16)."""
     return cv2.cvtColor(raw, BAYER_GBRG_TO_BGR)
 

@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
+from jaxtyping import Float32
 
 from jaxloc.data._common import warn
 from jaxloc.data._poses import path_length, rebase
@@ -231,7 +232,7 @@ class StereoSequence:
         hc, wc = self._crop
         return np.ascontiguousarray(img[:hc, :wc], dtype=np.float32)
 
-    def frame(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+    def frame(self, i: int) -> tuple[Float32[np.ndarray, "H W"], Float32[np.ndarray, "H W"]]:
         """Frame ``i`` as (left (H, W), right (H, W)) float32 grayscale in [0, 1], rectified."""
         left, right = self._source.read_pair(int(self.indices[self._check(i)]))
         return self._prepare(left), self._prepare(right)

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 
 import cv2
 import numpy as np
-from jaxtyping import ArrayLike
+from jaxtyping import ArrayLike, Float, Real
 
 from jaxloc.data._kitti import IMAGE_SUFFIXES
 from jaxloc.errors import JaxlocError
@@ -105,10 +105,10 @@ class SequenceWriter:
 
     def add(
         self,
-        left: ArrayLike,
-        right: ArrayLike,
-        t: float,
-        T_world_cam0: ArrayLike | None = None,
+        left: Real[ArrayLike, "H W"],
+        right: Real[ArrayLike, "H W"],
+        t: Real[ArrayLike, ""],
+        T_world_cam0: Float[ArrayLike, "4 4"] | Float[ArrayLike, "3 4"] | None = None,
     ) -> int:
         """Append one frame; returns its index.
 
