@@ -41,11 +41,8 @@ def _fmt(x: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import jax
-    import jax.numpy as jnp
-
     from jaxloc.data import open_sequence
-    from jaxloc.image import BLUR_THRESHOLD, blur_index, mean_blur_extent
+    from jaxloc.image import BLUR_THRESHOLD, blur_index_frames, mean_blur_extent
     from jaxloc.io import atomic_write_text
 
     seq = open_sequence(
@@ -63,14 +60,11 @@ def run(args: argparse.Namespace) -> int:
     threshold = BLUR_THRESHOLD if args.threshold is None else float(args.threshold)
     if not threshold > 0:
         raise JaxlocError("--threshold", f"must be positive, got {args.threshold}")
-    score = jax.jit(lambda img: blur_index(img, threshold=threshold))
     cam = 0 if args.camera == "left" else 1
-    rows = []
-    for i in range(len(seq)):
-        img = seq.frame(i)[cam]
-        r = jax.device_get(score(jnp.asarray(img)))
-        rows.append((int(seq.indices[i]), float(seq.times[i]), float(r.blur_extent), float(r.per)))
-    be = np.array([r[2] for r in rows])
+    index = blur_index_frames((seq.frame(i)[cam] for i in range(len(seq))), threshold=threshold)
+    be = np.asarray(index.blur_extent, dtype=np.float64)
+    per = np.asarray(index.per, dtype=np.float64)
+    rows = [(int(seq.indices[i]), float(seq.times[i]), float(be[i]), float(per[i])) for i in range(len(seq))]
     mean = mean_blur_extent(be)
     if args.out is not None:
         buf = io.StringIO()

@@ -112,13 +112,15 @@ def blur_index(
 _blur_index_jit = jax.jit(blur_index)
 
 
-def blur_index_frames(frames: Iterable[ArrayLike]) -> BlurIndex:
-    """Blur index of a stream of grayscale [0, 1] frames, stacked on a leading axis.
+def blur_index_frames(frames: Iterable[ArrayLike], *, threshold: float = BLUR_THRESHOLD) -> BlurIndex:
+    """Blur index of a stream of grayscale [0, 1] frames, stacked on a leading axis
+    (NumPy arrays).
 
-    One compilation per image size; frames are scored one at a time (memory stays
-    flat for long sequences).
+    One compilation per image size (shared by every call); frames are scored one at a
+    time, so memory stays flat for long sequences.
     """
-    results = [jax.device_get(_blur_index_jit(jnp.asarray(f, jnp.float32))) for f in frames]
+    thr = np.float32(threshold)
+    results = [jax.device_get(_blur_index_jit(jnp.asarray(f, jnp.float32), threshold=thr)) for f in frames]
     if not results:
         raise ValueError("no frames to score")
     return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *results)

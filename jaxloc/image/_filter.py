@@ -55,12 +55,12 @@ def _slice(x: Array, start: int, size: int, axis: int) -> Array:
 
 
 def separable_filter(
-    img: Float[Array, "*batch H W"] | Float[Array, "*batch H W C"],
+    img: Float[Array, "..."],
     taps_y: Float[Array, " Ky"],
     taps_x: Float[Array, " Kx"],
     *,
     channels_last: bool = False,
-) -> Float[Array, "*batch H W"] | Float[Array, "*batch H W C"]:
+) -> Float[Array, "..."]:
     """Correlate the ``(H, W)`` axes with odd-length taps (centre tap at the middle),
     border ``BORDER_REFLECT_101`` (``cv2.sepFilter2D`` default)."""
     if taps_y.shape[0] % 2 != 1 or taps_x.shape[0] % 2 != 1:
@@ -72,12 +72,12 @@ def separable_filter(
 
 
 def gaussian_blur(
-    img: Float[Array, "*batch H W"] | Float[Array, "*batch H W C"],
+    img: Float[Array, "..."],
     sigma: Float[ArrayLike, ""],
     *,
     radius: int | None = None,
     channels_last: bool = False,
-) -> Float[Array, "*batch H W"] | Float[Array, "*batch H W C"]:
+) -> Float[Array, "..."]:
     """Isotropic Gaussian blur with standard deviation `sigma` (pixels).
 
     `radius` (static) defaults to :func:`gaussian_radius` of a concrete `sigma`, which

@@ -60,13 +60,13 @@ def _resize_axis(img: Array, n_out: int, axis: int, method: str) -> Array:
 
 
 def resize(
-    img: Float[Array, "*batch H W"] | Float[Array, "*batch H W C"],
+    img: Float[Array, "..."],
     height: int,
     width: int,
     *,
     method: str = "bilinear",
     channels_last: bool = False,
-) -> Float[Array, "*batch h w"] | Float[Array, "*batch h w C"]:
+) -> Float[Array, "..."]:
     """Resize the ``(H, W)`` axes of `img` to (`height`, `width`) pixels.
 
     - ``method="bilinear"``: linear interpolation at the pixel-centre positions, edge
@@ -87,11 +87,11 @@ def resize(
 
 
 def avg_pool(
-    img: Float[Array, "*batch H W"] | Float[Array, "*batch H W C"],
+    img: Float[Array, "..."],
     factor: int,
     *,
     channels_last: bool = False,
-) -> Float[Array, "*batch h w"] | Float[Array, "*batch h w C"]:
+) -> Float[Array, "..."]:
     """Average pooling by an integer `factor` (``h = H // factor``).
 
     Rows and columns beyond a multiple of `factor` are dropped (at the bottom / right),
@@ -112,7 +112,7 @@ def avg_pool(
 
 
 def pyramid(
-    img: Float[Array, "*batch H W"] | Float[Array, "*batch H W C"],
+    img: Float[Array, "..."],
     num_levels: int,
     *,
     channels_last: bool = False,

@@ -59,12 +59,12 @@ def _sample_one(img: Array, coords: Array, padding: str) -> tuple[Array, Array]:
 
 
 def bilinear_sample(
-    img: Float[Array, "*bi H W"] | Float[Array, "*bi H W C"],
+    img: Float[Array, "..."],
     coords: Float[Array, "*bc h w 2"],
     *,
     padding: str = "zeros",
     channels_last: bool = False,
-) -> tuple[Float[Array, "*b h w"] | Float[Array, "*b h w C"], Bool[Array, "*b h w"]]:
+) -> tuple[Float[Array, "..."], Bool[Array, "*b h w"]]:
     """Sample ``img`` at sub-pixel positions with bilinear interpolation.
 
     **Arguments:**
@@ -103,12 +103,12 @@ def bilinear_sample(
 
 
 def warp_backward(
-    img: Float[Array, "*bi H W"] | Float[Array, "*bi H W C"],
+    img: Float[Array, "..."],
     flow: Float[Array, "*bf h w 2"],
     *,
     padding: str = "zeros",
     channels_last: bool = False,
-) -> tuple[Float[Array, "*b h w"] | Float[Array, "*b h w C"], Bool[Array, "*b h w"]]:
+) -> tuple[Float[Array, "..."], Bool[Array, "*b h w"]]:
     """Backward warp: ``out[v, u] = img(u + flow_u[v, u], v + flow_v[v, u])``.
 
     `flow` is ``(*bf, h, w, 2)`` in pixels ``(du, dv)``, defined on the output grid

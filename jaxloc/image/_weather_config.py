@@ -72,6 +72,10 @@ class WeatherConfig:
     (shot noise variance per unit intensity; read noise std).
 
     **Static**: `max_drops`, `max_streaks`, `max_glares` fix the array shapes.
+
+    To trace or batch a field (gradients, sweeps), replace it as a pytree leaf, e.g.
+    ``eqx.tree_at(lambda c: c.fog_density, cfg, beta)``; the constructor (and
+    ``dataclasses.replace``) validates concrete floats.
     """
 
     drop_density: float = 0.0
