@@ -251,11 +251,15 @@ def test_anticipate_jitted_and_vmapped_over_two_configs():
     # several future frames at once, along the route
     many = jax.jit(grp.anticipate_frames)(params[0], route, h, jnp.array([0.5, 0.6, 0.7]))
     np.testing.assert_allclose(many.T_world_cam.translation()[:, 2], [5.0, 6.0, 7.0], atol=1e-3)
-    # differentiable in the continuous parameters
-    g = eqx.filter_grad(lambda p: _anticipate(p, route, h, 0.65).T_world_cam.translation()[2])(
-        _always(grp.GrpConfig(conservative=True))
-    )
-    assert float(g.cgrp_factor) == pytest.approx(2.5, rel=1e-3)  # d z / d factor = displacement
+
+
+def test_speed_model_differentiable_in_its_parameters():
+    # with the acceleration clipped, d v(t) / d max_accel = t - (midpoint of the last interval)
+    poses = [_pose(0.0, z, 0.0) for z in (0.0, 1.0, 3.0)]
+    h = _history(poses, [0.0, 0.2, 0.4])  # 5 m/s then 10 m/s: a = 25 m/s², clipped to 4
+    g = eqx.filter_grad(lambda p: grp.constant_acceleration_speed(p, h, 0.6))(PARAMS)
+    assert float(g.max_accel) == pytest.approx(0.6 - 0.3, rel=1e-5)
+    assert float(g.max_speed) == 0.0
 
 
 # --- the synthetic drive with a turn ------------------------------------------------------

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import jax
 import jax.numpy as jnp
@@ -264,9 +263,10 @@ def test_initial_heading_of_vo_positions():
     # the vehicle drives along heading 0.2 rad with a wiggle; first point beyond 10 m
     s = np.linspace(0, 30, 61)
     xy = np.stack([s * np.sin(0.2), s * np.cos(0.2)], 1) + 0.05 * np.sin(s)[:, None] * np.array([[1.0, 0.0]])
-    h, moved = grp.initial_heading(jnp.asarray(xy), 10.0)
+    initial_heading = jax.jit(grp.initial_heading)
+    h, moved = initial_heading(jnp.asarray(xy), 10.0)
     assert bool(moved) and abs(float(h) - 0.2) < 0.01
-    h, moved = grp.initial_heading(jnp.zeros((5, 2)), 10.0)
+    h, moved = initial_heading(jnp.zeros((61, 2)), 10.0)
     assert not bool(moved) and float(h) == 0.0
 
 
@@ -334,3 +334,20 @@ def test_start_pose_alignment_with_nonidentity_start(tmp_path):
     np.testing.assert_allclose(float(r.heading[0]), 0.5, atol=1e-3)
     n = int(r.count)
     np.testing.assert_allclose(float(r.s[n - 1]), 150.0, rtol=1e-4)
+
+
+def test_grp_config_from_yaml_and_validation(tmp_path):
+    from jaxloc.config import load_config
+
+    p = _write(tmp_path, "grp.yaml", "spacing_m: 0.25\nconservative: true\nheading_tol_deg: 2\n")
+    cfg = load_config(grp.GrpConfig, p)
+    assert cfg.spacing_m == 0.25 and cfg.conservative and cfg.heading_tol_deg == 2.0
+    params = cfg.to_params()
+    assert float(params.heading_tol_rad) == pytest.approx(math.radians(2.0))
+    assert bool(params.conservative) and params.cgrp_factor.dtype == jnp.float32
+    with pytest.raises(JaxlocError, match="unknown key"):
+        load_config(grp.GrpConfig, _write(tmp_path, "bad.yaml", "spacing: 0.5\n"))
+    with pytest.raises(JaxlocError, match="spacing_m"):
+        load_config(grp.GrpConfig, _write(tmp_path, "bad2.yaml", "spacing_m: 0\n"))
+    with pytest.raises(JaxlocError, match="polyline_precision"):
+        load_config(grp.GrpConfig, _write(tmp_path, "bad3.yaml", "polyline_precision: 7\n"))

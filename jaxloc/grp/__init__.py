@@ -5,7 +5,10 @@ Host side, once per run (NumPy/pyproj, raises :class:`jaxloc.errors.JaxlocError`
     cfg = GrpConfig()                                     # the `grp:` config section
     loaded = load_route_for_sequence(route_path, start, cfg, fallback=args.route_fallback)
     # start: meta.json's start_latlon as (lat, lon), else the start pose T_world_cam0
-    # (SE3; world = first left camera => identity), else None. None returned = MDS.
+    # (SE3; world = first left camera => identity), else None. None returned = MDS
+    # (only with fallback=True, for a route starting > max_start_distance_m away).
+    # Without start_latlon the route's first point is taken as the vehicle start (the
+    # alignment translates it onto the start pose) and no distance check is possible.
     route = loaded.route if loaded is not None else empty_route()   # a scan constant
     geo = loaded.geo          # host-side: geo.world_to_latlon(xz) for trajectory.geojson
     params = cfg.to_params()  # arrays; stack several to vmap over configs
