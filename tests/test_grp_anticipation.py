@@ -334,3 +334,19 @@ def test_grp_beats_constant_velocity_at_the_turn():
     assert hg[exit_k] < 0.25 * hc[exit_k] and pg[exit_k] < pc[exit_k]
     # and the chosen pose is the GRP one there
     np.testing.assert_allclose(pred.T_world_cam.wxyz_xyz[used], pred.T_world_cam_grp.wxyz_xyz[used])
+
+
+def test_gradients_finite_at_rest_and_without_a_route():
+    """A parked car (coincident keyframes) or an MDS run (empty route) must not put NaN
+    into gradients through the step."""
+    T0 = _pose(0.0, 0.0, 0.0)
+    h = _history([T0, T0, T0], [0.0, 0.1, 0.2])
+
+    def f(w, route):
+        hh = grp.KeyframeHistory(jaxlie.SE3(w), h.t, h.count)
+        p = grp.anticipate(PARAMS, route, hh, 0.3)
+        return p.T_world_cam.translation().sum() + p.T_world_cam_grp.wxyz_xyz.sum() + p.speed + p.curvature
+
+    grad = jax.jit(jax.grad(f))
+    for route in (grp.empty_route(N), _route(np.array([[0.0, -5.0], [0.0, 100.0]]))):
+        assert np.all(np.isfinite(np.asarray(grad(h.T_world_cam.wxyz_xyz, route))))

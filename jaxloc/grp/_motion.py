@@ -15,6 +15,13 @@ from jaxloc.grp._history import KeyframeHistory, history_last
 __all__ = ["constant_velocity", "constant_acceleration_speed", "path_distance", "history_curvature"]
 
 
+def _safe_norm(d: Array, eps: float = 1e-12) -> Array:
+    # |d| with a zero (not NaN) gradient at d = 0: a stationary car is common
+    n2 = jnp.sum(d * d, axis=-1)
+    ok = n2 > eps
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
 def constant_velocity(params: GrpParams, history: KeyframeHistory, t_query: Float[ArrayLike, ""]) -> jaxlie.SE3:
     """Constant-twist extrapolation of the last two keyframes to `t_query` (s).
 
@@ -51,7 +58,7 @@ def constant_acceleration_speed(
     def rate(pa, pb, ta, tb):
         dt = tb - ta
         ok = dt > params.min_dt
-        return jnp.where(ok, jnp.linalg.norm(pb - pa) / jnp.where(ok, dt, 1.0), 0.0), ok
+        return jnp.where(ok, _safe_norm(pb - pa) / jnp.where(ok, dt, 1.0), 0.0), ok
 
     v_b, ok_b = rate(p1, p2, t1, t2)
     v_a, ok_a = rate(p0, p1, t0, t1)
@@ -77,7 +84,15 @@ def path_distance(params: GrpParams, history: KeyframeHistory, t_query: Float[Ar
 
 
 def history_curvature(history: KeyframeHistory) -> Float[Array, ""]:
-    """Menger curvature (1/m) of the last three keyframe ground positions (0 with fewer)."""
+    """Menger curvature (1/m) of the last three keyframe ground positions.
+
+    0 with fewer than three keyframes or coincident positions (at rest); the degenerate
+    cases are swapped for a harmless triangle first so the gradient stays finite.
+    """
     xy = ground_xy(history.T_world_cam)
-    k = menger_curvature(xy[-3], xy[-2], xy[-1])
-    return jnp.where(history.count >= 3, k, 0.0)
+    a, b, c = xy[-3], xy[-2], xy[-1]
+    sq = lambda d: jnp.sum(d * d)  # noqa: E731
+    ok = (history.count >= 3) & (sq(b - a) > 1e-12) & (sq(c - b) > 1e-12) & (sq(c - a) > 1e-12)
+    dummy = jnp.eye(2, dtype=xy.dtype)
+    k = menger_curvature(jnp.where(ok, a, 0.0), jnp.where(ok, b, dummy[0]), jnp.where(ok, c, dummy[1]))
+    return jnp.where(ok, k, 0.0)
