@@ -1,0 +1,22 @@
+"""Synthetic rainy city: procedural city, drive planner, JAX stereo ray caster, route export,
+sequence writer and the training clip sampler."""
+
+from jaxloc.synth._city import Boxes as Boxes, City as City, build_city as build_city
+from jaxloc.synth._config import (
+    CameraConfig as CameraConfig,
+    CityConfig as CityConfig,
+    DriveConfig as DriveConfig,
+    GeoConfig as GeoConfig,
+    SynthConfig as SynthConfig,
+    TrafficConfig as TrafficConfig,
+)
+from jaxloc.synth._drive import Drive as Drive, plan_drive as plan_drive
+from jaxloc.synth._render import (
+    DynamicBoxes as DynamicBoxes,
+    Lighting as Lighting,
+    Scene as Scene,
+    StereoFrames as StereoFrames,
+    render_stereo as render_stereo,
+)
+from jaxloc.synth._sampler import Clip as Clip, ClipSampler as ClipSampler, SamplerConfig as SamplerConfig, gt_flow as gt_flow
+from jaxloc.synth._traffic import MAX_VEHICLES as MAX_VEHICLES, Traffic as Traffic, plan_traffic as plan_traffic

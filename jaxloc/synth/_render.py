@@ -1,0 +1,409 @@
+"""JAX stereo ray caster for the procedural city (jit, vectorised over pixels and frames).
+
+The camera is level (the car drives on a flat city; yaw only), so every image column is
+a vertical plane in the world, and all rays of a column share their ground-plane
+direction ``g_u = forward + right · (u - cx) / fx``. Parametrising a ray by its camera
+depth ``z``, its ground position is ``o + z g_u`` and its height ``h - z (v - cy) / fy``.
+
+Per column, each box (an oriented prism standing on the ground) is cut with the 2-D slab
+method, giving entry/exit depths ``z_in < z_out``. The box covers the rows
+``[top, bottom]`` of that column, where ``bottom`` is the row of its base at ``z_in`` and
+``top`` that of its roof edge (at ``z_out`` if the box is lower than the camera, so its
+roof is seen). Sorted near to far, boxes standing on the ground occlude like a skyline:
+a nearer box's interval always reaches down below a farther one's base, so the box seen
+at row ``v`` is the first (nearest) ``k`` whose cumulative-minimum top is above ``v``, and
+it is hit when ``v`` is above its base — else the ray reaches the ground in front of it.
+That turns the per-pixel work into ``K`` comparisons (no per-pixel slab tests); the test
+suite checks it against a brute-force 3-D ray–box reference.
+
+Per frame, the boxes and road segments are culled to a fixed number (nearest inside the
+view frustum, via ``top_k``), and textures are evaluated at the hit points (see
+:mod:`jaxloc.synth._texture`).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from jaxloc.geometry import StereoRig
+from jaxloc.synth import _texture as tex
+from jaxloc.synth._city import MAT_SIZE, Boxes, City
+
+__all__ = ["Scene", "DynamicBoxes", "Lighting", "StereoFrames", "render_stereo"]
+
+_BIG = 1e9
+_NEAR = 0.05  # m; boxes entered closer than this are ignored (camera inside or touching)
+_CULL_RANGE = 260.0  # m
+
+
+class Scene(eqx.Module):
+    """The static city as JAX arrays (map frame: x east, y north, z up; metres).
+
+    Boxes: `box_center` (B, 2), `box_half` (B, 2), `box_yaw` (B,) rad, `box_height` (B,),
+    `box_material` (B, 12). Road centreline segments: `seg_table` (S, 10) with columns
+    a_x, a_y, b_x, b_y, arclength of a along its road, lane half width, kerb half width,
+    sidewalk width (m), parking flag, texture seed. Intersections: `node_xy` (N, 2),
+    `node_radius` (N,) m. Ground lookup grid (cell `grid_cell` m from `grid_origin`):
+    `grid_seg` the 3 nearest segments, `grid_node` the nearest intersection.
+    """
+
+    box_center: Float[Array, "B 2"]
+    box_half: Float[Array, "B 2"]
+    box_yaw: Float[Array, " B"]
+    box_height: Float[Array, " B"]
+    box_material: Float[Array, "B M"]
+    seg_table: Float[Array, "S 10"]
+    node_xy: Float[Array, "N 2"]
+    node_radius: Float[Array, " N"]
+    grid_origin: Float[Array, " 2"]
+    grid_cell: float = eqx.field(static=True)
+    grid_seg: Int[Array, "GY GX 3"]
+    grid_node: Int[Array, "GY GX"]
+
+    @staticmethod
+    def from_city(city: City, cell: float = 1.0) -> "Scene":
+        """Upload a city. Builds the ground lookup grid: per ``cell`` (m) the 3 nearest road
+        segments and the nearest intersection (exact distances are computed per pixel
+        from these candidates)."""
+        segs = city.segments()
+        e = segs["edge"]
+        b = city.boxes
+        f = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
+        table = np.stack(
+            [segs["a"][:, 0], segs["a"][:, 1], segs["b"][:, 0], segs["b"][:, 1], segs["s0"], city.edge_lane_half[e],
+             city.edge_road_half[e], city.edge_sidewalk[e], city.edge_parking[e].astype(np.float32),
+             (e * 7 + city.seed % 1000).astype(np.float32)], -1,
+        )
+        # A square grid whose size depends on the city *config* only (the largest city it can
+        # make), so all cities of one config share a shape.
+        cc = city.config
+        extent = max(cc.blocks_x, cc.blocks_y) * cc.block_max_m + 2 * cc.node_jitter_m + 180.0
+        n_cells = int(np.ceil(extent / cell / 64.0)) * 64
+        lo_c, hi_c = city.bounds()
+        lo = 0.5 * (lo_c + hi_c) - 0.5 * n_cells * cell
+        gx = lo[0] + (np.arange(n_cells) + 0.5) * cell
+        gy = lo[1] + (np.arange(n_cells) + 0.5) * cell
+        pts = np.stack(np.meshgrid(gx, gy, indexing="xy"), -1).reshape(-1, 2).astype(np.float32)
+        near = np.empty((len(pts), 3), np.int32)
+        node = np.empty(len(pts), np.int32)
+        a, d = segs["a"], segs["b"] - segs["a"]
+        L2 = np.maximum((d**2).sum(-1), 1e-9)
+        for i in range(0, len(pts), 8192):
+            p = pts[i:i + 8192]
+            ap = p[:, None] - a[None]
+            t = np.clip((ap * d[None]).sum(-1) / L2, 0.0, 1.0)
+            d2 = ((ap - t[..., None] * d[None]) ** 2).sum(-1)
+            k = min(3, d2.shape[1])
+            top = np.argpartition(d2, k - 1, axis=1)[:, :k] if d2.shape[1] > k else np.argsort(d2, axis=1)[:, :k]
+            near[i:i + 8192] = np.pad(top, ((0, 0), (0, 3 - k)), mode="edge")
+            node[i:i + 8192] = np.argmin(((p[:, None] - city.nodes[None]) ** 2).sum(-1), axis=1)
+        # Pad the arrays to size buckets so that cities of similar size share one compiled
+        # renderer (padding boxes have height -1 and are never hit).
+        def up(n, m):
+            return max(m, -(-n // m) * m)
+
+        near = near.reshape(len(gy), len(gx), 3)
+        node = node.reshape(len(gy), len(gx))
+        nb = up(len(b), 1024)
+        pad = lambda a, n, v: np.concatenate([a, np.full((n - len(a),) + a.shape[1:], v, np.float32)])  # noqa: E731
+        ns, nn = up(len(table), 256), up(len(city.nodes), 64)
+        return Scene(
+            f(pad(b.center, nb, 1e5)), f(pad(b.half, nb, 0.1)), f(pad(b.yaw, nb, 0.0)), f(pad(b.height, nb, -1.0)),
+            f(pad(b.material, nb, 0.0)), f(pad(table, ns, 1e5)), f(pad(city.nodes, nn, 1e5)), f(pad(city.node_radius(), nn, 0.0)),
+            f(lo), float(cell), jnp.asarray(near), jnp.asarray(node),
+        )
+
+
+class DynamicBoxes(eqx.Module):
+    """Moving boxes per frame (map frame): `center` (F, M, 2), `half` (F, M, 2), `yaw` (F, M),
+    `height` (F, M) (<= 0: absent), `material` (F, M, 12)."""
+
+    center: Float[Array, "F M 2"]
+    half: Float[Array, "F M 2"]
+    yaw: Float[Array, "F M"]
+    height: Float[Array, "F M"]
+    material: Float[Array, "F M C"]
+
+    @staticmethod
+    def empty(n_frames: int, n_max: int) -> "DynamicBoxes":
+        z = jnp.zeros((n_frames, n_max), jnp.float32)
+        return DynamicBoxes(
+            jnp.full((n_frames, n_max, 2), 1e5, jnp.float32), jnp.full((n_frames, n_max, 2), 0.1, jnp.float32),
+            z, z - 1.0, jnp.zeros((n_frames, n_max, MAT_SIZE), jnp.float32),
+        )
+
+    @staticmethod
+    def from_numpy(per_frame: list[Boxes], n_max: int) -> "DynamicBoxes":
+        """Pad per-frame host :class:`Boxes` lists to ``n_max`` slots (absent: height -1)."""
+        F = len(per_frame)
+        c = np.full((F, n_max, 2), 1e5, np.float32)
+        h = np.full((F, n_max, 2), 0.1, np.float32)
+        y = np.zeros((F, n_max), np.float32)
+        H = np.full((F, n_max), -1.0, np.float32)
+        m = np.zeros((F, n_max, MAT_SIZE), np.float32)
+        for i, bx in enumerate(per_frame):
+            n = min(len(bx), n_max)
+            c[i, :n], h[i, :n], y[i, :n], H[i, :n], m[i, :n] = bx.center[:n], bx.half[:n], bx.yaw[:n], bx.height[:n], bx.material[:n]
+        return DynamicBoxes(*(jnp.asarray(a) for a in (c, h, y, H, m)))
+
+
+class Lighting(eqx.Module):
+    """Global illumination and camera response (tunable arrays).
+
+    `sun_azimuth` rad (CCW from east), `sun_elevation` rad, `ambient`, `diffuse`
+    (radiance of a white surface from sky and sun), `exposure` (gain), `haze_m`
+    (aerial-perspective distance, m).
+    """
+
+    sun_azimuth: Float[Array, ""]
+    sun_elevation: Float[Array, ""]
+    ambient: Float[Array, ""]
+    diffuse: Float[Array, ""]
+    exposure: Float[Array, ""]
+    haze_m: Float[Array, ""]
+
+    def __init__(self, sun_azimuth=0.8, sun_elevation=0.6, ambient=0.62, diffuse=0.45, exposure=1.0, haze_m=450.0):
+        a = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        self.sun_azimuth, self.sun_elevation = a(sun_azimuth), a(sun_elevation)
+        self.ambient, self.diffuse, self.exposure, self.haze_m = a(ambient), a(diffuse), a(exposure), a(haze_m)
+
+
+class StereoFrames(eqx.Module):
+    """Rendered frames. Images are grayscale in [0, 1].
+
+    - `left`, `right`: (F, H, W) the rectified pair.
+    - `depth`: (F, H, W) left camera z depth (m), 0 on the sky.
+    - `valid`: (F, H, W) True where the left ray hits a surface (not sky).
+    - `dynamic_id`: (F, H, W) int32 slot of the moving object seen at a left pixel, -1 if static.
+    """
+
+    left: Float[Array, "F H W"]
+    right: Float[Array, "F H W"]
+    depth: Float[Array, "F H W"]
+    valid: Bool[Array, "F H W"]
+    dynamic_id: Int[Array, "F H W"]
+
+
+def _safe_inv(x):
+    return 1.0 / jnp.where(jnp.abs(x) < 1e-9, jnp.where(x < 0, -1e-9, 1e-9), x)
+
+
+def _cull(center, half, yaw, height, o, f2, r2, tan_l, tan_r, k):
+    """Indices of the ``k`` nearest boxes (or rectangles) that can be in the view, and a found-mask."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    ax = jnp.stack([c, s], -1) * half[:, :1]
+    ay = jnp.stack([-s, c], -1) * half[:, 1:]
+    signs = jnp.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])
+    corners = center[:, None] + signs[None, :, :1] * ax[:, None] + signs[None, :, 1:] * ay[:, None]  # (B,4,2)
+    apex = o - 1.0 * f2  # moved back 1 m: the frustum then also holds the right camera's
+    rel = corners - apex
+    xc = rel @ r2
+    zc = rel @ f2
+    outside = (jnp.all(xc < -tan_l * zc, -1) | jnp.all(xc > tan_r * zc, -1) | jnp.all(zc < 0.0, -1))
+    d = o - center
+    lx = jnp.abs(d[:, 0] * c + d[:, 1] * s) - half[:, 0]
+    ly = jnp.abs(-d[:, 0] * s + d[:, 1] * c) - half[:, 1]
+    dist = jnp.sqrt(jnp.maximum(lx, 0.0) ** 2 + jnp.maximum(ly, 0.0) ** 2)
+    score = jnp.where(outside | (dist > _CULL_RANGE) | (height <= 0), _BIG, dist)
+    neg, idx = jax.lax.top_k(-score, k)
+    return idx, neg > -_BIG * 0.5
+
+
+def _view(scene, boxes, is_dyn_base: int, cam, h, o, f2, r2, light: Lighting, H: int, W: int):
+    """Render one camera: returns (image, depth, valid, dynamic slot)."""
+    bc, bh, byaw, bH, bmat = boxes
+    K = bc.shape[0]
+    cx, cy, fx, fy = cam.cx, cam.cy, cam.fx, cam.fy
+    xn = (jnp.arange(W, dtype=jnp.float32) - cx) / fx
+    g = f2[None, :] + xn[:, None] * r2[None, :]  # (W, 2) ground direction per unit camera depth
+    cb, sb = jnp.cos(byaw), jnp.sin(byaw)
+    dx, dy = o[0] - bc[:, 0], o[1] - bc[:, 1]
+    olx, oly = cb * dx + sb * dy, -sb * dx + cb * dy  # camera in box coordinates (K,)
+    glx = g[:, :1] * cb + g[:, 1:] * sb  # (W, K)
+    gly = -g[:, :1] * sb + g[:, 1:] * cb
+    ix, iy = _safe_inv(glx), _safe_inv(gly)
+    hx, hy = bh[:, 0], bh[:, 1]
+    t1, t2 = (-hx - olx) * ix, (hx - olx) * ix
+    t3, t4 = (-hy - oly) * iy, (hy - oly) * iy
+    txn, txf = jnp.minimum(t1, t2), jnp.maximum(t1, t2)
+    tyn, tyf = jnp.minimum(t3, t4), jnp.maximum(t3, t4)
+    z_in, z_out = jnp.maximum(txn, tyn), jnp.minimum(txf, tyf)
+    hit = (z_in < z_out) & (z_in > _NEAR) & (bH[None] > 0)
+    xface = txn >= tyn
+    px, py = olx + z_in * glx, oly + z_in * gly
+    face = jnp.where(xface, jnp.where(px > 0, 0, 1), jnp.where(py > 0, 2, 3))
+    L = jnp.where(xface, 2 * hy, 2 * hx)
+    along = jnp.where(xface, jnp.where(px > 0, py + hy, hy - py), jnp.where(py > 0, hx - px, px + hx))
+    sgn = jnp.where(xface, jnp.sign(px), jnp.sign(py))
+    nx = sgn * jnp.where(xface, cb, -sb)
+    ny = sgn * jnp.where(xface, sb, cb)
+    gnorm = jnp.sqrt(g[:, :1] ** 2 + g[:, 1:] ** 2)
+    cos_inc = jnp.abs(g[:, :1] * nx + g[:, 1:] * ny) / gnorm
+    ce = jnp.cos(light.sun_elevation)
+    sun_x, sun_y = jnp.cos(light.sun_azimuth) * ce, jnp.sin(light.sun_azimuth) * ce
+    wall_light = light.ambient + light.diffuse * 1.6 * jnp.maximum(nx * sun_x + ny * sun_y, 0.0)
+
+    zi = jnp.where(hit, z_in, _BIG)
+    top_wall = cy + fy * (h - bH[None]) / zi
+    top_roof = cy + fy * (h - bH[None]) / jnp.where(hit, z_out, _BIG)
+    top = jnp.where(hit, jnp.where(bH[None] < h, top_roof, top_wall), _BIG)
+    bot = jnp.where(hit, cy + fy * h / zi, -_BIG)
+    order = jnp.argsort(zi, axis=1)
+    srt = lambda a: jnp.take_along_axis(jnp.broadcast_to(a, (W, K)), order, axis=1)  # noqa: E731
+    zi_s, top_s, topw_s, bot_s = srt(zi), srt(top), srt(top_wall), srt(bot)
+    m = jax.lax.cummin(top_s, axis=1)
+
+    v = jnp.arange(H, dtype=jnp.float32)
+    # kstar[v, u] = #{k : m[u, k] > v} (m is non-increasing in k: the first k with m_k <= v).
+    # Row v < m_k  <=>  v < ceil(m_k), so histogram the counts ceil(m_k) and accumulate.
+    count = jnp.clip(jnp.ceil(m), 0, H).astype(jnp.int32)  # (W, K)
+    hist = jnp.zeros((W, H + 1), jnp.int32).at[jnp.arange(W)[:, None], count].add(1)
+    kstar = (K - jnp.cumsum(hist, axis=1)[:, :H]).T  # (H, W)
+    kc = jnp.minimum(kstar, K - 1)
+    cols = jnp.arange(W)[None, :]
+    gather = lambda a: srt(a)[cols, kc]  # noqa: E731
+    bidx = order[cols, kc]
+    zi_g, bot_g, topw_g = zi_s[cols, kc], bot_s[cols, kc], topw_s[cols, kc]
+    along_g, L_g, face_g = gather(along), gather(L), gather(face)
+    cos_g, wl_g = gather(cos_inc), gather(wall_light)
+    mat = bmat[bidx]  # (H, W, 12)
+    Hb = bH[bidx]
+
+    yn = ((v - cy) / fy)[:, None]
+    vv = v[:, None]
+    is_box = (kstar < K) & (vv <= bot_g) & (zi_g < _BIG * 0.5)
+    roof = is_box & (vv < topw_g)
+    depth_box = jnp.where(roof, (h - Hb) / jnp.maximum(yn, 1e-6), zi_g)
+    is_ground = (~is_box) & (yn > 1e-6)
+    depth = jnp.where(is_box, depth_box, jnp.where(is_ground, h / jnp.maximum(yn, 1e-6), 0.0))
+    valid = is_box | is_ground
+    P = o[None, None, :] + depth[..., None] * g[None, :, :]  # (H, W, 2) hit ground position
+    z = h - yn * depth
+
+    # shared surface noise: walls in (along, height), ground and roofs in map xy, sky in cloud coordinates
+    fp = depth / fx
+    fp_wall = fp / jnp.maximum(cos_g, 0.25)
+    fp_ground = fp * jnp.sqrt(jnp.maximum(depth / h, 1.0))
+    dnorm = jnp.sqrt(1.0 + xn[None, :] ** 2 + yn**2)
+    dz = -yn / dnorm
+    skx, sky_ = tex.sky_coordinates(g[None, :, 0] / dnorm, g[None, :, 1] / dnorm, dz)
+    wall = is_box & ~roof
+    seed = jnp.where(wall, mat[..., 1].astype(jnp.int32) + face_g * 7919, jnp.where(valid, 1, 21))
+    na = jnp.where(wall, along_g, jnp.where(valid, P[..., 0], skx))
+    nb = jnp.where(wall, z, jnp.where(valid, P[..., 1], sky_))
+    nfp = jnp.where(wall, fp_wall, jnp.where(is_box, fp, jnp.where(valid, fp_ground, 0.3 / fx)))
+    coarse, fine = tex.surface_noise(na, nb, seed, nfp)
+
+    # walls
+    cls = mat[..., 0]
+    fac = tex.facade_albedo(along_g, z, L_g, Hb, mat, face_g, fp_wall, coarse, fine)
+    veh = tex.vehicle_albedo(along_g, z, L_g, Hb, mat, face_g, fp_wall, coarse, fine)
+    pole = mat[..., 2] * (1.0 + 0.6 * fine)
+    wall_alb = jnp.where(cls < 0.5, fac, jnp.where(cls < 2.5, veh, pole))
+    roof_alb = mat[..., 2] * 0.8 * (1.0 + 0.8 * coarse)
+    sun_up = jnp.sin(light.sun_elevation)
+    flat_light = light.ambient + light.diffuse * sun_up
+    box_rad = jnp.where(roof, roof_alb * flat_light, wall_alb * wl_g)
+    # ambient occlusion where walls meet the ground
+    box_rad = box_rad * (0.8 + 0.2 * jnp.clip(z / 1.2, 0.0, 1.0))
+
+    # ground: nearest road centreline segment among the grid cell's 3 candidates
+    G = scene.grid_seg.shape
+    ci = jnp.floor((P - scene.grid_origin) / scene.grid_cell).astype(jnp.int32)
+    ixc, iyc = jnp.clip(ci[..., 0], 0, G[1] - 1), jnp.clip(ci[..., 1], 0, G[0] - 1)
+    cand = scene.seg_table[scene.grid_seg[iyc, ixc]]  # (H, W, 3, 10)
+    sa, dseg = cand[..., 0:2], cand[..., 2:4] - cand[..., 0:2]
+    len2 = jnp.maximum(jnp.sum(dseg**2, -1), 1e-9)
+    ap = P[..., None, :] - sa
+    t = jnp.clip(jnp.sum(ap * dseg, -1) / len2, 0.0, 1.0)
+    q = ap - t[..., None] * dseg
+    j = jnp.argmin(jnp.sum(q**2, -1), axis=-1)
+    pick = lambda a: jnp.take_along_axis(a, j[..., None], -1)[..., 0]  # noqa: E731
+    seg_len = jnp.sqrt(len2)
+    lateral = pick((dseg[..., 0] * ap[..., 1] - dseg[..., 1] * ap[..., 0]) / seg_len)
+    along_r = pick(cand[..., 4] + t * seg_len)
+    attr = jnp.take_along_axis(cand[..., 5:10], j[..., None, None], -2)[..., 0, :]
+    nid = scene.grid_node[iyc, ixc]
+    jd = jnp.sqrt(jnp.sum((P - scene.node_xy[nid]) ** 2, -1)) - scene.node_radius[nid]  # signed, past the junction edge
+    gal = tex.ground_albedo(
+        along_r, lateral, attr[..., 0], attr[..., 1], attr[..., 2], attr[..., 4].astype(jnp.int32),
+        attr[..., 3], jd, fp_ground, coarse, fine,
+    )
+    ground_rad = gal * flat_light
+    sky = tex.sky_radiance(dz, coarse)
+
+    rad = jnp.where(is_box, box_rad, ground_rad)
+    haze = 1.0 - jnp.exp(-depth / light.haze_m)
+    rad = rad * (1 - haze) + 0.85 * haze
+    img = jnp.where(valid, rad, sky)
+    img = jnp.clip(img * light.exposure, 0.0, 1.0)
+    dyn = jnp.where(is_box & (mat[..., 11] > 0.5), bidx - is_dyn_base, -1).astype(jnp.int32)
+    return img, depth, valid, dyn
+
+
+def _frame(scene: Scene, rig: StereoRig, xy, yaw, h, dyn, light, n_boxes: int):
+    f2 = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+    r2 = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
+    cam = rig.cam
+    tan_l = (cam.cx + 0.5) / cam.fx + 0.05
+    tan_r = (rig.width - 0.5 - cam.cx) / cam.fx + 0.05
+    idx, found = _cull(scene.box_center, scene.box_half, scene.box_yaw, scene.box_height, xy, f2, r2, tan_l, tan_r, n_boxes)
+    dc, dh, dyaw, dH, dmat = dyn
+    boxes = (
+        jnp.concatenate([scene.box_center[idx], dc]),
+        jnp.concatenate([scene.box_half[idx], dh]),
+        jnp.concatenate([scene.box_yaw[idx], dyaw]),
+        jnp.concatenate([jnp.where(found, scene.box_height[idx], -1.0), dH]),
+        jnp.concatenate([scene.box_material[idx], dmat]),
+    )
+    origins = jnp.stack([xy, xy + r2 * rig.baseline])
+    view = lambda o: _view(scene, boxes, n_boxes, cam, h, o, f2, r2, light, rig.height, rig.width)  # noqa: E731
+    img, depth, valid, dyn_id = jax.vmap(view)(origins)
+    return img[0], img[1], depth[0], valid[0], dyn_id[0]
+
+
+@eqx.filter_jit
+def _render_jit(scene, rig, cam_xy, cam_yaw, h, dynamic, light, n_boxes):
+    fn = lambda xy, yaw, dc, dh, dyaw, dH, dmat: _frame(  # noqa: E731
+        scene, rig, xy, yaw, h, (dc, dh, dyaw, dH, dmat), light, n_boxes
+    )
+    left, right, depth, valid, dyn = jax.vmap(fn)(
+        cam_xy, cam_yaw, dynamic.center, dynamic.half, dynamic.yaw, dynamic.height, dynamic.material
+    )
+    return StereoFrames(left, right, depth, valid, dyn)
+
+
+def render_stereo(
+    scene: Scene,
+    rig: StereoRig,
+    cam_xy: Float[Array, "F 2"],
+    cam_yaw: Float[Array, " F"],
+    mount_height: Float[ArrayLike, ""],
+    dynamic: DynamicBoxes,
+    light: Lighting,
+    n_boxes: int = 64,
+) -> StereoFrames:
+    """Render F stereo frames of a level rig.
+
+    **Arguments:**
+
+    - `scene`: the city. `rig`: intrinsics, baseline (m) and image size (static).
+    - `cam_xy`: (F, 2) left-camera ground position, map frame (m).
+    - `cam_yaw`: (F,) heading of the optical axis, rad CCW from east (map frame).
+    - `mount_height`: camera height above the road (m).
+    - `dynamic`: moving boxes per frame. `light`: illumination.
+    - `n_boxes`: static boxes kept per frame (the nearest inside the view frustum).
+
+    Compiled once per (image size, frame count, scene size bucket, ``n_boxes``).
+
+    **Returns:** :class:`StereoFrames` (left depth is camera z in metres).
+    """
+    # arrays (not Python floats) so that new values never trigger a recompilation
+    return _render_jit(
+        scene, rig, jnp.asarray(cam_xy, jnp.float32), jnp.asarray(cam_yaw, jnp.float32),
+        jnp.asarray(mount_height, jnp.float32), dynamic, light, int(n_boxes),
+    )

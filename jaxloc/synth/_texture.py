@@ -1,0 +1,252 @@
+"""Procedural textures evaluated at ray hit points (pure jnp, elementwise, jittable).
+
+Every texture is a function of surface coordinates in metres (facade: along-wall and
+height; ground: map xy and road-aligned coordinates; sky: view direction only), so the
+scene looks the same from every viewpoint — the renderer's flow ground truth depends on
+it. Patterns are anti-aliased analytically with the pixel footprint ``fp`` (metres per
+pixel at the hit point): periodic pulses are box-filtered in closed form and noise
+octaves finer than the footprint fade to their mean, which keeps distant facades from
+shimmering between frames (shimmer is not a real correspondence signal).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+__all__ = ["hash2", "value_noise", "fbm", "surface_noise", "pulse", "band", "facade_albedo", "vehicle_albedo", "ground_albedo", "sky_coordinates", "sky_radiance"]
+
+
+def hash2(ix: Int[Array, "*s"], iy: Int[Array, "*s"], seed: Int[Array, "*s"] | int) -> Float[Array, "*s"]:
+    """Uniform [0, 1) hash of integer lattice points (a 32-bit integer mixer)."""
+    u = jnp.uint32
+    h = ix.astype(u) * u(0x8DA6B343) ^ iy.astype(u) * u(0xD8163841) ^ (jnp.asarray(seed).astype(u) * u(0xCB1AB31F))
+    h = (h ^ (h >> 15)) * u(0x2C1B3C6D)
+    h = (h ^ (h >> 12)) * u(0x297A2D39)
+    h = h ^ (h >> 15)
+    return (h >> 8).astype(jnp.float32) * (1.0 / 16777216.0)
+
+
+def value_noise(x: Float[Array, "*s"], y: Float[Array, "*s"], seed) -> Float[Array, "*s"]:
+    """Smooth value noise in [0, 1] with unit lattice spacing."""
+    fx, fy = jnp.floor(x), jnp.floor(y)
+    tx, ty = x - fx, y - fy
+    ix, iy = fx.astype(jnp.int32), fy.astype(jnp.int32)
+    wx = tx * tx * (3 - 2 * tx)
+    wy = ty * ty * (3 - 2 * ty)
+    a = hash2(ix, iy, seed)
+    b = hash2(ix + 1, iy, seed)
+    c = hash2(ix, iy + 1, seed)
+    d = hash2(ix + 1, iy + 1, seed)
+    return (a + (b - a) * wx) + ((c + (d - c) * wx) - (a + (b - a) * wx)) * wy
+
+
+def fbm(x, y, seed, fp, base_freq: float, octaves: int, gain: float = 0.5) -> Float[Array, "*s"]:
+    """Fractal noise, zero mean, amplitude ~0.5; octaves with period < 2 footprints fade out."""
+    total = 0.0
+    amp = 1.0
+    freq = base_freq
+    norm = 0.0
+    for o in range(octaves):
+        fade = jnp.clip(1.5 - 2.0 * fp * freq, 0.0, 1.0)  # 1 when period > 4 fp, 0 when < 1.33 fp
+        total = total + amp * fade * (value_noise(x * freq + 17.3 * o, y * freq - 5.1 * o, seed + 131 * o) - 0.5)
+        norm += amp
+        amp *= gain
+        freq *= 2.0
+    return total / norm
+
+
+_OCTAVES = (0.06, 0.3, 0.75, 1.9, 4.7, 11.7)  # cycles per metre; the first 4 are "coarse"
+
+
+def surface_noise(a, b, seed, fp) -> tuple[Float[Array, "*s"], Float[Array, "*s"]]:
+    """Shared multi-scale noise of surface coordinates (m): ``(coarse, fine)``, each zero-mean.
+
+    One evaluation per pixel serves every material (weathering, asphalt aggregate,
+    clouds); octaves finer than the footprint fade out (anti-aliasing).
+    """
+    coarse, fine = 0.0, 0.0
+    for o, freq in enumerate(_OCTAVES):
+        fade = jnp.clip(1.5 - 2.0 * fp * freq, 0.0, 1.0)
+        n = (value_noise(a * freq + 17.3 * o, b * freq - 5.1 * o, seed + 131 * o) - 0.5) * fade
+        if o < 4:
+            coarse = coarse + n * (0.5 ** max(o - 1, 0))
+        else:
+            fine = fine + n * (0.6 ** (o - 4))
+    return coarse / 2.0, fine / 1.6
+
+
+def _pulse_integral(x, period, width):
+    q = x / period
+    return jnp.floor(q) * width + jnp.minimum((q - jnp.floor(q)) * period, width)
+
+
+def pulse(x, period, width, fp) -> Float[Array, "*s"]:
+    """Coverage in [0, 1] of the pulse train ``[k·period, k·period + width)``, box-filtered over ``fp``."""
+    w = jnp.maximum(fp, 1e-3)
+    return jnp.clip((_pulse_integral(x + 0.5 * w, period, width) - _pulse_integral(x - 0.5 * w, period, width)) / w, 0.0, 1.0)
+
+
+def band(x, lo, hi, fp) -> Float[Array, "*s"]:
+    """Anti-aliased indicator of ``lo <= x < hi``."""
+    w = jnp.maximum(fp, 1e-3)
+    return jnp.clip((x - lo) / w + 0.5, 0.0, 1.0) - jnp.clip((x - hi) / w + 0.5, 0.0, 1.0)
+
+
+def _detail(fp, scale):
+    """1 where a pattern of size ``scale`` (m) is resolved, fading to 0 below ~2 pixels."""
+    return jnp.clip(scale / jnp.maximum(fp, 1e-4) * 0.5 - 0.5, 0.0, 1.0)
+
+
+def facade_albedo(s, z, L, Hb, mat, face, fp, coarse, fine) -> Float[Array, "*s"]:
+    """Building facade albedo at ``s`` metres along a wall of length ``L`` and height ``z``.
+
+    ``mat`` (..., 12) is the building's material vector (see ``_city``), ``face`` 0..3,
+    ``coarse``/``fine`` the :func:`surface_noise` of ``(s, z)``.
+    """
+    seed = mat[..., 1].astype(jnp.int32) + face * 7919
+    base, style, fh, wp = mat[..., 2], mat[..., 3], mat[..., 4], mat[..., 5]
+    wwf, whf, shop, glass, contrast = mat[..., 6], mat[..., 7], mat[..., 8] > 0.5, mat[..., 9], mat[..., 10]
+    nb = jnp.maximum(jnp.round(L / wp), 1.0)
+    p = L / nb  # whole number of window bays per wall
+    g = jnp.where(shop, 4.3, fh)
+    zf = z - g
+    upper = band(z, g, Hb - 0.9, fp)
+
+    # wall material
+    weather = 1.0 + 2.0 * contrast * coarse + 0.3 * fine
+    row = jnp.floor(z / 0.076)
+    off = jnp.where(jnp.mod(row, 2.0) > 0.5, 0.115, 0.0)
+    brick_cov = pulse(s + off, 0.23, 0.21, fp) * pulse(z, 0.076, 0.066, fp)
+    brick_var = (hash2(jnp.floor((s + off) / 0.23).astype(jnp.int32), row.astype(jnp.int32), seed) - 0.5) * _detail(fp, 0.2)
+    brick = brick_cov * base * (1.0 + 0.45 * brick_var) + (1 - brick_cov) * jnp.minimum(base * 1.35 + 0.1, 0.95)
+    panel_w = 1.5
+    panel_cov = pulse(s, panel_w, panel_w - 0.05, fp) * pulse(z, fh, fh - 0.06, fp)
+    panel_var = (hash2(jnp.floor(s / panel_w).astype(jnp.int32), jnp.floor(z / fh).astype(jnp.int32), seed + 11) - 0.5) * _detail(fp, 1.0)
+    panels = base * (panel_cov * (1.0 + 0.3 * panel_var) + (1 - panel_cov) * 0.55)
+    wall = jnp.where(style == 1, brick, jnp.where(style == 3, panels, base))
+    wall = wall * weather
+    wall = wall * (1 - 0.35 * band(z, Hb - 0.6, Hb + 1.0, fp)) * (1 - 0.35 * band(z, -1.0, 0.45, fp))  # cornice, plinth
+    # horizontal string course between floors on plaster buildings
+    wall = wall * (1 - 0.2 * (style == 0) * pulse(zf + 0.15, fh, 0.18, fp) * upper)
+
+    # windows on the upper floors
+    wx = pulse(s - 0.5 * p * (1 - wwf), p, p * wwf, fp)
+    wy = pulse(zf - 0.55 * fh * (1 - whf), fh, fh * whf, fp) * upper
+    fx_ = pulse(s - 0.5 * p * (1 - wwf) + 0.09, p, p * wwf + 0.18, fp)
+    fy_ = pulse(zf - 0.55 * fh * (1 - whf) + 0.09, fh, fh * whf + 0.22, fp) * upper
+    bay = jnp.floor(s / p).astype(jnp.int32)
+    flo = jnp.floor(zf / fh).astype(jnp.int32)
+    hw = hash2(bay, flo, seed + 5)
+    hw2 = hash2(bay, flo, seed + 6)
+    vf = jnp.mod(zf, fh) / fh
+    glass_val = glass * (0.55 + 0.9 * hw) + 0.12 * vf
+    curtain = (hw2 > 0.6) * band(vf, 0.5, 1.0, fp / fh) * 0.35  # drawn blinds: bright upper part of some windows
+    glass_val = glass_val + curtain * _detail(fp, 0.5)
+    mullion = pulse(s - 0.5 * p, p, 0.06, fp) * (style != 2)
+    glass_val = glass_val * (1 - mullion) + mullion * 0.8 * base
+    frame_val = jnp.minimum(base * 1.25 + 0.12, 0.95)
+    a = wall * (1 - fx_ * fy_) + frame_val * fx_ * fy_
+    a = a * (1 - wx * wy) + glass_val * wx * wy
+
+    # ground floor: shop fronts with sign boards, or a door and windows
+    ground = band(z, -1.0, g, fp)
+    sf = band(z, 0.45, 3.0, fp) * pulse(s - 0.1 * p, p, 0.8 * p, fp)
+    shop_glass = glass * 0.8 + 0.5 * coarse + 0.3 * fine + 0.1 * band(z, 2.6, 3.0, fp)
+    board = band(z, 3.15, 4.05, fp)
+    board_val = 0.15 + 0.7 * hash2(bay, jnp.zeros_like(bay), seed + 7)
+    cell_x = jnp.floor(s / 0.32).astype(jnp.int32)
+    letters = band(z, 3.35, 3.85, fp) * pulse(s, 0.32, 0.2, fp) * (hash2(cell_x, bay, seed + 8) > 0.35) * band(jnp.mod(s, p), 0.4, p - 0.4, fp)
+    letter_val = jnp.where(board_val > 0.5, 0.08, 0.92)
+    board_val = board_val * (1 - letters * _detail(fp, 0.15)) + letter_val * letters * _detail(fp, 0.15)
+    shop_a = wall * (1 - sf) + shop_glass * sf
+    shop_a = shop_a * (1 - board) + board_val * board
+    door = band(s - bay.astype(s.dtype) * p, 0.5 * p - 0.6, 0.5 * p + 0.6, fp) * band(z, 0.0, 2.3, fp) * (hash2(bay, bay, seed + 4) > 0.7)
+    plain_gf = a * (1 - door) + 0.12 * door
+    a = jnp.where(shop, a * (1 - ground) + shop_a * ground, plain_gf)
+    return jnp.clip(a, 0.0, 1.0)
+
+
+def vehicle_albedo(s, z, L, Hb, mat, face, fp, coarse, fine) -> Float[Array, "*s"]:
+    """Cars, vans (class 1) and buses (class 2): body, glazing, wheels, lights."""
+    is_bus = mat[..., 0] > 1.5
+    base, glass = mat[..., 2], mat[..., 9]
+    side = L > 3.0
+    # glazing
+    car_win = band(z, 0.58 * Hb, 0.93 * Hb, fp) * band(s, 0.12 * L, 0.88 * L, fp)
+    car_win = car_win * (1 - pulse(s - 0.5 * L, 1.1, 0.12, fp) * side)  # door pillars
+    bus_win = band(z, 1.25, 2.75, fp) * pulse(s - 0.2, 1.6, 1.35, fp) * band(s, 0.3, L - 0.3, fp)
+    win = jnp.where(is_bus, bus_win, car_win)
+    advert = is_bus * side * band(z, 0.45, 1.1, fp) * band(s, 1.5, L - 2.5, fp)
+    ad_val = 0.5 + coarse * 3.0 + fine
+    body = base * (1 + 0.3 * fine)
+    body = body * (1 - 0.5 * pulse(z - 0.5 * Hb, Hb, 0.05, fp))  # belt line
+    a = body * (1 - advert) + ad_val * advert
+    a = a * (1 - win) + (glass + 0.1 * (z / Hb)) * win
+    wheel_r = jnp.where(is_bus, 0.5, 0.33)
+    wheels = side * band(z, 0.0, 2 * wheel_r, fp) * (
+        band(s, 0.14 * L, 0.14 * L + 2 * wheel_r, fp) + band(s, 0.86 * L - 2 * wheel_r, 0.86 * L, fp)
+    )
+    a = a * (1 - wheels) + 0.06 * wheels
+    lights = (1 - side) * band(z, 0.55, 0.8, fp) * (band(s, 0.1, 0.4, fp) + band(s, L - 0.4, L - 0.1, fp))
+    plate = (1 - side) * band(z, 0.35, 0.5, fp) * band(s, 0.5 * L - 0.26, 0.5 * L + 0.26, fp)
+    a = a * (1 - lights) + 0.85 * lights
+    a = a * (1 - plate) + 0.9 * plate
+    a = a * (1 - 0.7 * band(z, -1.0, 0.22, fp))  # under-body shadow
+    return jnp.clip(a, 0.0, 1.0)
+
+
+def ground_albedo(
+    along, lateral, lane_half, road_half, sidewalk, edge_seed, parking, junction_dist, fp, coarse, fine
+) -> Float[Array, "*s"]:
+    """Road surface, markings, kerb, sidewalk (``coarse``/``fine``: surface noise of map xy).
+
+    ``along`` / ``lateral``: road-aligned coordinates of the nearest centreline (m, lateral
+    signed); ``junction_dist``: signed distance (m) past the edge of the nearest junction
+    area (negative inside it: no lane markings there; zebra crossings or stop lines just
+    outside it).
+    """
+    d = jnp.abs(lateral)
+    seed = edge_seed
+    junction = jnp.clip(0.5 - junction_dist / jnp.maximum(fp, 1e-3), 0.0, 1.0)
+    # asphalt: aggregate grain, patches, wheel tracks
+    asphalt = 0.26 + 0.22 * coarse + 0.2 * fine
+    tracks = band(d, 0.5 * lane_half - 1.1, 0.5 * lane_half - 0.5, fp) + band(d, 0.5 * lane_half + 0.5, 0.5 * lane_half + 1.1, fp)
+    asphalt = asphalt * (1 - 0.08 * tracks)
+    # markings (outside junctions): dashed centre line, lane edge lines, parking bays
+    mark = 1.0 - junction
+    centre = band(d, -1.0, 0.075, fp) * pulse(along, 9.0, 3.0, fp)
+    edge_line = band(d, lane_half - 0.05, lane_half + 0.05, fp) * jnp.where(parking > 0.5, pulse(along, 1.5, 1.0, fp), 1.0)
+    bays = (parking > 0.5) * band(d, lane_half, road_half, fp) * pulse(along, 5.5, 0.1, fp)
+    carriage = band(d, -1.0, lane_half, fp)
+    zebra = (jnp.mod(edge_seed, 3) == 0) * band(junction_dist, 0.6, 3.6, fp) * pulse(lateral + 0.25, 1.0, 0.5, fp) * carriage
+    stop = (jnp.mod(edge_seed, 3) != 0) * band(junction_dist, 0.4, 0.8, fp) * carriage
+    white = jnp.clip(centre * band(junction_dist, 4.0, 1e9, fp) + edge_line + bays + zebra + stop, 0.0, 1.0) * mark
+    road = asphalt * (1 - white) + 0.82 * white
+    # kerb stones and sidewalk slabs
+    kerb = band(d, road_half, road_half + 0.25, fp)
+    kerb_val = 0.58 * (1 - 0.5 * pulse(along, 1.0, 0.02, fp))
+    walk = band(d, road_half + 0.25, road_half + sidewalk, fp)
+    slab_cov = pulse(along, 0.6, 0.57, fp) * pulse(d - road_half - 0.25, 0.6, 0.57, fp)
+    slab_var = (hash2(jnp.floor(along / 0.6).astype(jnp.int32), jnp.floor((d - road_half) / 0.6).astype(jnp.int32), seed) - 0.5) * _detail(fp, 0.5)
+    walk_val = (0.46 + 0.12 * coarse + 0.05 * fine) * (slab_cov * (1 + 0.25 * slab_var) + (1 - slab_cov) * 0.7)
+    beyond = jnp.clip((d - road_half - sidewalk) / jnp.maximum(fp, 1e-3) + 0.5, 0.0, 1.0)
+    yard = 0.32 + 0.35 * coarse + 0.15 * fine
+    on_road = 1 - kerb - walk - beyond
+    a = road * on_road + kerb_val * kerb + walk_val * walk + yard * beyond
+    # manholes every ~23 m in the lane
+    mh = band(d, 0.5 * lane_half - 0.35, 0.5 * lane_half + 0.35, fp) * band(jnp.mod(along + 7.0 * seed.astype(along.dtype), 23.0), 0.0, 0.7, fp)
+    a = a * (1 - 0.4 * mh * mark)
+    return jnp.clip(a, 0.0, 1.0)
+
+
+def sky_coordinates(dx, dy, dz) -> tuple[Float[Array, "*s"], Float[Array, "*s"]]:
+    """Cloud-layer coordinates of a (map-frame, normalised) view direction (a function of direction only)."""
+    return 4.0 * dx / (dz + 0.25), 4.0 * dy / (dz + 0.25)
+
+
+def sky_radiance(dz, coarse) -> Float[Array, "*s"]:
+    """Overcast-ish sky: brighter towards the horizon, clouds from the surface noise of
+    :func:`sky_coordinates`."""
+    elev = jnp.clip(dz, 0.0, 1.0)
+    return jnp.clip(0.93 - 0.25 * elev + 0.6 * coarse * (0.4 + elev), 0.0, 1.0)
