@@ -1,0 +1,339 @@
+"""Levenberg–Marquardt BA through optimistix, with a Schur-complement descent.
+
+optimistix's ``LevenbergMarquardt`` solves the damped step with a dense ``lineax``
+solver, which materialises the Jacobian (~41 GB for an 8-keyframe 40×64 window). Here
+the same algorithm is assembled from optimistix's parts: :class:`SchurLevenbergMarquardt`
+is an ``optx.AbstractGaussNewton`` with optimistix's ``ClassicalTrustRegion`` (the LM
+damping update, λ = 1/step size) and :class:`SchurDampedNewtonDescent`, which solves
+``(JᵀJ + λI) δ = −Jᵀr`` — exactly ``optx.DampedNewtonDescent``'s step — from the
+analytic per-pixel blocks by eliminating the depths (``_normal.schur_solve``).
+
+Variables are scaled, ``y = s ⊙ x`` with ``s = √(μ₀ diag(JᵀJ))`` at the start, so the
+trust region's λ·I (λ = 1 at the start) is Marquardt's ``λ μ₀ diag(JᵀJ)`` in the
+natural units, whatever the units of poses and depths. Chart: ``T = exp(ξ)·T0``,
+``ρ = ρ0 + δρ``, reset at each solve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+import optimistix as optx
+from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree, Scalar
+
+from jaxloc.ba._normal import NormalEquations, PoseNormalEquations, normal_equations, pose_solve, schur_solve
+from jaxloc.ba._problem import DEFAULT_MIN_INVDEPTH, BAProblem, make_problem
+from jaxloc.ba._residuals import edge_jacobians, residuals, retract
+from jaxloc.geometry import Pinhole
+
+__all__ = [
+    "BAResult",
+    "SchurDampedNewtonDescent",
+    "SchurLevenbergMarquardt",
+    "variable_scale",
+    "scaled_residuals",
+    "solve",
+    "solve_motion_only",
+    "solve_problem",
+]
+
+
+class BAResult(eqx.Module):
+    """Outcome of a BA solve.
+
+    **Fields:**
+
+    - `poses`: jaxlie SE3 batched (K,), **T_world_cam**.
+    - `invdepth`: (K, H, W) inverse depth (1/m), ≥ the lower clamp.
+    - `result`: an ``optx.RESULTS`` code. ``successful`` = converged;
+      ``nonlinear_max_steps_reached`` is the normal outcome of a fixed step budget;
+      anything else means the last accepted iterate is returned unchanged in spirit.
+    - `cost`, `initial_cost`: ``½ Σ r²`` (px², weighted, with the η term) at the end
+      and at the start.
+    - `num_steps`: optimistix steps taken (each evaluates one trial point);
+      `num_accepted`: trial points accepted.
+    """
+
+    poses: jaxlie.SE3
+    invdepth: Float[Array, "K H W"]
+    result: optx.RESULTS
+    cost: Float[Array, ""]
+    initial_cost: Float[Array, ""]
+    num_steps: Int[Array, ""]
+    num_accepted: Int[Array, ""]
+
+
+def _no_verbose(**kwargs: Any) -> None:
+    del kwargs
+
+
+def _print_verbose(**kwargs: Any) -> None:
+    jax.debug.print(", ".join(f"{name}: {{}}" for name, _ in kwargs.values()), *(v for _, v in kwargs.values()))
+
+
+def variable_scale(
+    problem: BAProblem, initial_damping: float, motion_only: bool = False
+) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
+    """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
+
+    Returns ``(s_pose (K, 6), s_depth (K, H, W), initial cost ½Σr²)``.
+    """
+    K = problem.num_keyframes
+    H, W = problem.shape
+    dtype = problem.invdepth.dtype
+    xi0 = jnp.zeros((K, 6), dtype)
+    d0 = jnp.zeros((K, H, W), dtype)
+    jac = edge_jacobians(problem, xi0, d0)
+    neq = normal_equations(jac, problem.ii, problem.jj, problem.free, problem.eta.reshape(K, -1), d0.reshape(K, -1))
+    cost0 = 0.5 * jnp.sum(jac.weight * jac.error**2)
+
+    def scale(diag):
+        return jnp.where(diag > 0, jnp.sqrt(initial_damping * jnp.where(diag > 0, diag, 1.0)), 1.0)
+
+    s_p = scale(jnp.diag(neq.H_pp)).reshape(K, 6)
+    s_d = scale(neq.H_dd).reshape(K, H, W)
+    return s_p, s_d, cost0
+
+
+def scaled_residuals(y: PyTree[Array], args: tuple) -> tuple[Array, ...]:
+    """Residuals as a function of the scaled variables: the ``fn`` given to optimistix.
+
+    ``y = (s_p ⊙ ξ, s_d ⊙ δρ)`` and ``args = (problem, s_p, s_d)``, or, motion-only,
+    ``y = s_p ⊙ ξ`` and ``args = (problem, s_p)``.
+    """
+    if len(args) == 3:
+        problem, s_p, s_d = args
+        yp, yd = y
+        r, r_eta = residuals(problem, yp / s_p, yd / s_d)
+        return r, r_eta
+    problem, s_p = args
+    K = problem.num_keyframes
+    H, W = problem.shape
+    r, _ = residuals(problem, y / s_p, jnp.zeros((K, H, W), s_p.dtype))
+    return (r,)
+
+
+class _SchurDescentState(eqx.Module):
+    system: NormalEquations | PoseNormalEquations
+    y: PyTree[Array]
+
+
+class SchurDampedNewtonDescent(optx.AbstractDescent):
+    """Damped Newton (LM) descent solving ``(JᵀJ + λI) δ = −Jᵀr`` by Schur complement.
+
+    Same step as ``optx.DampedNewtonDescent`` (λ = 1/step size) in the scaled variables
+    of :func:`scaled_residuals`, computed from the analytic per-pixel Jacobians
+    evaluated at the accepted iterate (the ``jac`` operator optimistix passes in is not
+    used; the trust region still uses it for the predicted reduction). Depth steps are
+    projected so that inverse depth stays ≥ the problem's lower clamp.
+
+    **Fields:** `problem`, `scale_p` (K, 6), `scale_d` (K, H, W), `motion_only` (static:
+    depths held, pose-only Cholesky).
+    """
+
+    problem: BAProblem
+    scale_p: Float[Array, "K 6"]
+    scale_d: Float[Array, "K H W"]
+    motion_only: bool = eqx.field(static=True, default=False)
+
+    def _system(self, y: PyTree[Array]) -> NormalEquations | PoseNormalEquations:
+        p = self.problem
+        K = p.num_keyframes
+        if self.motion_only:
+            xi, drho = y / self.scale_p, jnp.zeros_like(p.invdepth)
+        else:
+            xi, drho = y[0] / self.scale_p, y[1] / self.scale_d
+        jac = edge_jacobians(p, xi, drho)
+        neq = normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), drho.reshape(K, -1))
+        neq = neq.scaled(self.scale_p.reshape(-1), self.scale_d.reshape(K, -1))
+        return neq.pose_part() if self.motion_only else neq
+
+    def init(self, y: PyTree[Array], f_info_struct: Any) -> _SchurDescentState:
+        del f_info_struct
+        struct = eqx.filter_eval_shape(self._system, y)
+        zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
+        return _SchurDescentState(zeros, y)
+
+    def query(self, y: PyTree[Array], f_info: Any, state: _SchurDescentState) -> _SchurDescentState:
+        del f_info, state
+        return _SchurDescentState(self._system(y), y)
+
+    def step(self, step_size: Scalar, state: _SchurDescentState) -> tuple[PyTree[Array], optx.RESULTS]:
+        # λ = 1/step_size, guarded as in optx.DampedNewtonDescent.
+        pred = step_size > jnp.finfo(step_size.dtype).eps
+        lam = jnp.where(pred, 1.0 / jnp.where(pred, step_size, 1.0), jnp.finfo(step_size.dtype).max)
+        K = self.problem.num_keyframes
+        if self.motion_only:
+            return pose_solve(state.system, lam).reshape(K, 6), optx.RESULTS.successful
+        dp, dd = schur_solve(state.system, lam, lam)
+        dd = dd.reshape(self.scale_d.shape)
+        # Projected step: ρ0 + (y + δ)/s ≥ ρ_min (DROID clamps inverse depth after each update).
+        floor = (self.problem.min_invdepth - self.problem.invdepth) * self.scale_d - state.y[1]
+        dd = jnp.maximum(dd, floor)
+        # A failed factorisation gives a non-finite trial point: the trust region rejects
+        # it and raises λ, so no separate error path is needed.
+        return (dp.reshape(K, 6), dd), optx.RESULTS.successful
+
+
+class SchurLevenbergMarquardt(optx.AbstractGaussNewton):
+    """optimistix Levenberg–Marquardt with the structured descent (see module docs).
+
+    **Fields:** `rtol`, `atol`, `norm` (optimistix's Cauchy termination on the scaled
+    variables and the residuals), `descent` (a :class:`SchurDampedNewtonDescent`),
+    `search` (``optx.ClassicalTrustRegion``), `verbose`.
+    """
+
+    rtol: float
+    atol: float
+    norm: Callable[[PyTree], Scalar]
+    descent: SchurDampedNewtonDescent
+    search: optx.ClassicalTrustRegion
+    verbose: Callable[..., None]
+
+    def __init__(
+        self,
+        rtol: float,
+        atol: float,
+        descent: SchurDampedNewtonDescent,
+        norm: Callable[[PyTree], Scalar] = optx.rms_norm,
+        verbose: bool | Callable[..., None] = False,
+    ):
+        self.rtol = rtol
+        self.atol = atol
+        self.norm = norm
+        self.descent = descent
+        self.search = optx.ClassicalTrustRegion()
+        if callable(verbose):
+            self.verbose = verbose
+        else:
+            self.verbose = _print_verbose if verbose else _no_verbose
+
+
+def solve_problem(
+    problem: BAProblem,
+    *,
+    motion_only: bool = False,
+    max_steps: int = 10,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    initial_damping: float = 1e-3,
+    norm: Callable[[PyTree], Scalar] = optx.rms_norm,
+) -> BAResult:
+    """LM-solve a :class:`BAProblem` (see :func:`solve`); jittable, ``throw=False``."""
+    K = problem.num_keyframes
+    s_p, s_d, cost0 = variable_scale(problem, initial_damping, motion_only)
+    descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only)
+    solver = SchurLevenbergMarquardt(rtol, atol, descent, norm=norm)
+    dtype = problem.invdepth.dtype
+    if motion_only:
+        y0 = jnp.zeros((K, 6), dtype)
+        args = (problem, s_p)
+    else:
+        y0 = (jnp.zeros((K, 6), dtype), jnp.zeros_like(problem.invdepth))
+        args = (problem, s_p, s_d)
+    sol = optx.least_squares(scaled_residuals, solver, y0, args, max_steps=max_steps, throw=False)
+    if motion_only:
+        xi, drho = sol.value / s_p, jnp.zeros_like(problem.invdepth)
+    else:
+        xi, drho = sol.value[0] / s_p, sol.value[1] / s_d
+    T_cw, rho = retract(problem, xi, drho)
+    residual = sol.state.f_info.residual
+    cost = 0.5 * sum(jnp.sum(r**2) for r in jax.tree_util.tree_leaves(residual))
+    return BAResult(
+        poses=T_cw.inverse(),
+        invdepth=jnp.maximum(rho, problem.min_invdepth),
+        result=sol.result,
+        cost=cost,
+        initial_cost=cost0,
+        num_steps=jnp.asarray(sol.stats["num_steps"]),
+        num_accepted=jnp.asarray(sol.state.num_accepted_steps),
+    )
+
+
+def solve(
+    poses: jaxlie.SE3,
+    invdepth: Float[ArrayLike, "K H W"],
+    cam: Pinhole,
+    baseline: Float[ArrayLike, ""],
+    ii: Int[ArrayLike, " E"],
+    jj: Int[ArrayLike, " E"],
+    is_stereo: Bool[ArrayLike, " E"],
+    target: Float[ArrayLike, "E H W 2"],
+    weight: Float[ArrayLike, "E H W 2"],
+    eta: Float[ArrayLike, "K H W"] | None = None,
+    *,
+    n_fixed: int = 1,
+    pose_mask: Bool[ArrayLike, " K"] | None = None,
+    free: Bool[ArrayLike, " K"] | None = None,
+    max_steps: int = 10,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    initial_damping: float = 1e-3,
+    min_invdepth: float = DEFAULT_MIN_INVDEPTH,
+) -> BAResult:
+    """Dense BA of a keyframe window: poses and inverse depths, LM via optimistix.
+
+    Minimises ``½ Σ_e Σ_px w ‖π(T_j T_i⁻¹ X_i(ρ)) − target‖² + ½ Σ η (ρ − ρ_init)²``
+    over the free poses and all inverse depths, with the Schur-structured LM of
+    :class:`SchurLevenbergMarquardt`. Jittable (``n_fixed``, ``max_steps`` and the
+    floats are static: wrap in ``eqx.filter_jit``); never raises on a failed solve —
+    read ``result``.
+
+    **Arguments:** as :func:`jaxloc.ba.make_problem` (poses are **T_world_cam** (K,),
+    invdepth (K, H, W) 1/m, target/weight (E, H, W, 2) px / confidence, eta (K, H, W)),
+    and:
+
+    - `max_steps`: optimistix steps (each evaluates one trial point; the first only
+      evaluates the start, so ``max_steps = n + 1`` allows n updates).
+    - `rtol`, `atol`: Cauchy termination (RMS of scaled-variable and residual changes).
+    - `initial_damping`: μ₀, the initial LM damping relative to ``diag(JᵀJ)``.
+    - `min_invdepth`: lower clamp on inverse depth (1/m).
+
+    **Returns:** a :class:`BAResult` (poses as **T_world_cam**).
+    """
+    problem = make_problem(
+        poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, eta,
+        n_fixed=n_fixed, pose_mask=pose_mask, free=free, min_invdepth=min_invdepth,
+    )  # fmt: skip
+    return solve_problem(
+        problem, max_steps=max_steps, rtol=rtol, atol=atol, initial_damping=initial_damping
+    )
+
+
+def solve_motion_only(
+    poses: jaxlie.SE3,
+    invdepth: Float[ArrayLike, "K H W"],
+    cam: Pinhole,
+    baseline: Float[ArrayLike, ""],
+    ii: Int[ArrayLike, " E"],
+    jj: Int[ArrayLike, " E"],
+    is_stereo: Bool[ArrayLike, " E"],
+    target: Float[ArrayLike, "E H W 2"],
+    weight: Float[ArrayLike, "E H W 2"],
+    *,
+    n_fixed: int = 0,
+    pose_mask: Bool[ArrayLike, " K"] | None = None,
+    free: Bool[ArrayLike, " K"] | None = None,
+    max_steps: int = 10,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
+    initial_damping: float = 1e-3,
+) -> BAResult:
+    """Motion-only BA: inverse depths held, only the free poses move (same layout).
+
+    Used to track a non-keyframe against keyframes: give it a slot, edges keyframe →
+    frame with the keyframes' depths, and ``free`` True only on its slot. The pose
+    system (6K) is solved by Cholesky inside the same optimistix LM.
+    """
+    problem = make_problem(
+        poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, None,
+        n_fixed=n_fixed, pose_mask=pose_mask, free=free, min_invdepth=0.0,
+    )  # fmt: skip
+    return solve_problem(
+        problem, motion_only=True, max_steps=max_steps, rtol=rtol, atol=atol, initial_damping=initial_damping
+    )
