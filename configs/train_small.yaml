@@ -1,13 +1,14 @@
-# Small correspondence network, trained on 2 CPU cores (~90 min for 3000 steps on an idle machine).
+# Small correspondence network, trained on 2 CPU cores. Trained on 64x192 pairs (the network is
+# fully convolutional; it runs at 96x320 and larger) to fit the CPU budget; ~0.6 s/step idle.
 # jaxloc train --config configs/train_small.yaml --out runs/small   (add --resume to continue)
 name: small
 seed: 0
 steps: 3000
-batch: 6
-iters: 5
+batch: 4
+iters: 4
 gamma: 0.8
 conf_weight: 1.0
-lr: 4.0e-4
+lr: 5.0e-4
 weight_decay: 1.0e-4
 warmup: 100
 final_lr_fraction: 0.05
@@ -28,12 +29,12 @@ net:
   norm: instance
 data:
   source: pairs
-  height: 96
-  width: 320
+  height: 64
+  width: 192
   stereo_fraction: 0.5
   presets: [clear, light_rain, heavy_rain, night_rain]
   preset_weights: [0.4, 0.2, 0.25, 0.15]
-  max_disparity: 40.0
-  max_motion: 24.0
+  max_disparity: 32.0
+  max_motion: 20.0
   max_objects: 4
   step_fraction_min: 0.5

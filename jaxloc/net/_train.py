@@ -151,7 +151,7 @@ def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
         )
         updates, opt_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
         model = eqx.apply_updates(model, updates)
-        metrics["grad_norm"] = optax.global_norm(grads)
+        metrics["grad_norm"] = optax.tree.norm(grads)
         return model, opt_state, metrics
 
     return step

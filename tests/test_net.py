@@ -1,0 +1,183 @@
+"""Correspondence network: correlation lookup vs NumPy, shapes, gradients, weights I/O."""
+
+from __future__ import annotations
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxloc import net as jn
+from jaxloc.cli.main import main
+from jaxloc.errors import JaxlocError
+
+TINY = jn.NetConfig(
+    encoder_dims=(8, 8, 12), feature_dim=16, hidden_dim=16, context_dim=8, corr_levels=3, corr_radius=2, motion_dim=16, head_dim=8
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_model() -> jn.CorrespondenceNet:
+    return jn.CorrespondenceNet(TINY, jax.random.PRNGKey(3))
+
+
+def _np_pool(x):
+    """Reference ceil-mode 2×2 average pooling (partial windows averaged)."""
+    H, W = x.shape[-2:]
+    out = np.zeros(x.shape[:-2] + ((H + 1) // 2, (W + 1) // 2))
+    for i in range(out.shape[-2]):
+        for j in range(out.shape[-1]):
+            out[..., i, j] = x[..., 2 * i : 2 * i + 2, 2 * j : 2 * j + 2].mean(axis=(-1, -2))
+    return out
+
+
+def _np_bilinear(f, x, y):
+    """Bilinear sample of a (D, h, w) map at (x, y), zero outside."""
+    D, h, w = f.shape
+    x0, y0 = int(np.floor(x)), int(np.floor(y))
+    out = np.zeros(D)
+    for yi, wy in ((y0, 1 - (y - y0)), (y0 + 1, y - y0)):
+        for xi, wx in ((x0, 1 - (x - x0)), (x0 + 1, x - x0)):
+            if 0 <= xi < w and 0 <= yi < h:
+                out += wx * wy * f[:, yi, xi]
+    return out
+
+
+def test_corr_lookup_matches_direct_numpy(rng):
+    # Reference: correlation of f1(p) with the *pooled target features* sampled at the
+    # window position (pooling commutes with the dot product) — computed independently.
+    with jax.enable_x64(True):
+        E, D, h, w, levels, r = 2, 5, 5, 7, 3, 2
+        f1 = rng.normal(size=(E, D, h, w))
+        f2 = rng.normal(size=(E, D, h, w))
+        coords = rng.uniform(-2.0, 8.0, size=(E, h, w, 2))
+        pyr = jn.corr_pyramid(jnp.asarray(f1), jnp.asarray(f2), levels, r)
+        got = np.asarray(jn.corr_lookup(pyr, jnp.asarray(coords)))
+        assert got.shape == (E, levels * (2 * r + 1) ** 2, h, w)
+        assert [lv.shape[-2:] for lv in pyr.levels] == [(5, 7), (3, 4), (2, 2)]
+        ref = np.zeros_like(got)
+        for e in range(E):
+            g = f2[e]
+            for lvl in range(levels):
+                for y in range(h):
+                    for x in range(w):
+                        cx, cy = (coords[e, y, x] + 0.5) / 2**lvl - 0.5
+                        for iy, dy in enumerate(range(-r, r + 1)):
+                            for ix, dx in enumerate(range(-r, r + 1)):
+                                ch = lvl * (2 * r + 1) ** 2 + iy * (2 * r + 1) + ix
+                                ref[e, ch, y, x] = f1[e, :, y, x] @ _np_bilinear(g, cx + dx, cy + dy) / np.sqrt(D)
+                g = _np_pool(g)
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10)
+
+
+def test_shapes_odd_feature_sizes(tiny_model):
+    H, W = 40, 56  # 1/8 map is 5 x 7 (odd)
+    imgs = jnp.linspace(0, 1, 3 * H * W).reshape(3, H, W)
+    fmap, net, inp = jn.encode(tiny_model, imgs)
+    assert fmap.shape == (3, 16, 5, 7) and net.shape == (3, 16, 5, 7) and inp.shape == (3, 8, 5, 7)
+    ii, jj = jnp.array([0, 0, 1]), jnp.array([1, 2, 2])
+    pyr = tiny_model.corr_pyramid(fmap[ii], fmap[jj])
+    c0 = jnp.broadcast_to(jn.coords_grid(5, 7), (3, 5, 7, 2))
+    it = jn.run_updates(tiny_model, pyr, net[ii], inp[ii], c0, 2, ii=ii, trace=True)
+    assert it.targets.shape == (2, 3, 5, 7, 2) and it.confidence.shape == (2, 3, 5, 7)
+    assert it.upmask.shape == (2, 3, 576, 5, 7) and it.eta.shape == (3, 5, 7)
+    assert float(it.confidence.min()) > 0 and float(it.confidence.max()) < 1 and float(it.eta.min()) > 0
+    # edges 0 and 1 share source frame 0, so the aggregated damping is shared
+    np.testing.assert_allclose(it.eta[0], it.eta[1], rtol=1e-6)
+    assert not np.allclose(it.eta[0], it.eta[2])
+    flow, conf, flow8 = jn.predict_flow(tiny_model, imgs[:2], imgs[1:], 2)
+    assert flow.shape == (2, H, W, 2) and conf.shape == (2, 5, 7) and flow8.shape == (2, 5, 7, 2)
+    mf, mc = jn.motion_filter_flow(tiny_model, fmap[0], fmap[1], net[0], inp[0])
+    pyr1 = tiny_model.corr_pyramid(fmap[:1], fmap[1:2])
+    out = tiny_model.update_step(pyr1, net[:1], inp[:1], c0[0], c0[:1])
+    np.testing.assert_allclose(mf, jnp.linalg.norm(out.delta, axis=-1).mean(), rtol=1e-5)
+    np.testing.assert_allclose(mc, out.confidence.mean(), rtol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(44, 56), (40, 60), (4, 64)])
+def test_size_not_divisible_by_8_is_an_error(tiny_model, shape):
+    with pytest.raises(JaxlocError, match="not divisible by 8"):
+        tiny_model.encode_features(jnp.zeros((1,) + shape))
+
+
+def test_upsample_constant_and_linear_flow(rng):
+    # softmax weights sum to one: a constant coarse flow upsamples to 8x itself exactly
+    c = rng.normal(size=2).astype(np.float32)
+    flow = jnp.broadcast_to(jnp.asarray(c), (1, 3, 4, 2))
+    mask = jnp.asarray(rng.normal(size=(1, 576, 3, 4)).astype(np.float32))
+    up = jn.upsample_flow(flow, mask)
+    assert up.shape == (1, 24, 32, 2)
+    np.testing.assert_allclose(up, np.broadcast_to(8 * c, up.shape), rtol=1e-5)
+    # uniform mask averages the 3x3 neighbourhood: interior of a linear field is preserved
+    lin = jnp.asarray(np.stack(np.meshgrid(np.arange(6.0), np.arange(5.0)), -1)[None].astype(np.float32))
+    up = jn.upsample_flow(lin, jnp.zeros((1, 576, 5, 6)))
+    np.testing.assert_allclose(up[0, 8:32, 8:40], 8 * np.repeat(np.repeat(lin[0, 1:4, 1:5], 8, 0), 8, 1), rtol=1e-5)
+
+
+def test_gradients_through_update_are_finite_and_nonzero(tiny_model, rng):
+    H, W = 32, 48
+    i1 = jnp.asarray(rng.uniform(size=(1, H, W)).astype(np.float32))
+    i2 = jnp.roll(i1, 3, axis=2)
+
+    def loss(model, inp_scale):
+        fmap = model.encode_features(jnp.concatenate([i1, i2]))
+        net, inp = model.encode_context(i1)
+        pyr = model.corr_pyramid(fmap[:1], fmap[1:])
+        c0 = jn.coords_grid(4, 6)[None]
+        it = jn.run_updates(model, pyr, net, inp * inp_scale, c0, 2, step_fraction=0.7, trace=True)
+        return jnp.sum((it.targets - c0 - jnp.array([3 / 8, 0.0])) ** 2) + jnp.sum(it.confidence) + jnp.sum(it.eta)
+
+    g_model, g_scale = jax.grad(loss, argnums=(0, 1))(tiny_model, 1.0)
+    leaves = jax.tree.leaves(eqx.filter(g_model, eqx.is_array))
+    assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
+    for part in (g_model.update.gru, g_model.update.delta_head, g_model.update.conf_head, g_model.update.agg2, g_model.fnet, g_model.cnet):
+        assert sum(float(jnp.abs(x).sum()) for x in jax.tree.leaves(eqx.filter(part, eqx.is_array))) > 0
+    assert np.isfinite(g_scale) and g_scale != 0
+
+
+def test_weights_roundtrip_and_bad_files(tiny_model, tmp_path, capsys):
+    p = tmp_path / "w.eqx"
+    jn.save_weights(p, tiny_model, {"steps": 7})
+    model, meta = jn.load_weights(p)
+    assert meta["steps"] == 7 and model.cfg == TINY
+    img = jnp.linspace(0, 1, 2 * 32 * 48).reshape(2, 32, 48)
+    a = jn.encode(tiny_model, img)
+    b = jn.encode(model, img)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    # truncated file
+    bad = tmp_path / "bad.eqx"
+    bad.write_bytes(p.read_bytes()[:500])
+    (tmp_path / "bad.json").write_text(jn.metadata_path(p).read_text())
+    with pytest.raises(JaxlocError) as e:
+        jn.load_weights(bad)
+    assert e.value.path == str(bad) and "corrupt" in e.value.problem
+    # metadata for a different network
+    mis = tmp_path / "mis.eqx"
+    mis.write_bytes(p.read_bytes())
+    meta = json.loads(jn.metadata_path(p).read_text())
+    meta["net"]["hidden_dim"] = 24
+    (tmp_path / "mis.json").write_text(json.dumps(meta))
+    with pytest.raises(JaxlocError, match="mismatched"):
+        jn.load_weights(mis)
+    # the CLI names the file in one line and exits 2
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("steps: 1\n")
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--init-from", str(bad), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"jaxloc: error: {bad}:")
+    with pytest.raises(JaxlocError, match="not found"):
+        jn.load_weights(tmp_path / "missing.eqx")
+
+
+def test_train_config_errors(tmp_path, capsys):
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("stepz: 1\n")
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
+    assert "unknown key" in capsys.readouterr().err
+    cfg.write_text("data: {height: 100}\n")
+    assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
+    assert "divisible by 8" in capsys.readouterr().err

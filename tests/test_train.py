@@ -1,0 +1,70 @@
+"""Training: procedural pairs carry exact flow; a few steps on a fixed seed reduce the loss."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import jax.numpy as jnp
+import pytest
+
+from jaxloc import net as jn
+
+from test_net import TINY
+
+
+@pytest.mark.parametrize("kind", jn.KINDS)
+def test_pairs_flow_warps_image2_onto_image1(kind):
+    seed = 5
+    print(f"seed={seed}")
+    p = jn.sample_pair(np.random.default_rng(seed), 64, 160, kind, "clear")
+    assert p.image1.shape == (64, 160) and p.flow.shape == (64, 160, 2) and p.valid.mean() > 0.5
+    h, w = p.image1.shape
+    yy, xx = np.mgrid[:h, :w].astype(np.float32)
+    back = cv2.remap(p.image2, xx + p.flow[..., 0], yy + p.flow[..., 1], cv2.INTER_LINEAR)
+    v = p.valid
+    # photometric gain/gamma differ between frames, so compare by correlation
+    r = np.corrcoef(back[v], p.image1[v])[0, 1]
+    assert r > 0.97, r
+    # and the flow is not trivially zero
+    assert np.abs(p.flow[v]).mean() > 0.5
+    if kind == "stereo":
+        assert np.all(p.flow[..., 1] == 0) and np.all(p.flow[..., 0] < 0)
+    # without the flow the images disagree much more
+    assert np.corrcoef(p.image2[v], p.image1[v])[0, 1] < r - 0.05
+
+
+def test_block_labels_against_loops(rng):
+    epe = rng.uniform(0, 2, (1, 16, 24)).astype(np.float32)
+    valid = rng.uniform(size=(1, 16, 24)) < 0.7
+    lab, mean = jn.block_labels(jnp.asarray(epe), jnp.asarray(valid))
+    for by in range(2):
+        for bx in range(3):
+            e = epe[0, 8 * by : 8 * by + 8, 8 * bx : 8 * bx + 8]
+            v = valid[0, 8 * by : 8 * by + 8, 8 * bx : 8 * bx + 8]
+            np.testing.assert_allclose(mean[0, by, bx], e[v].mean(), rtol=1e-5)
+            assert lab[0, by, bx] == float(v.sum() >= 32 and e[v].mean() < 1.0)
+
+
+def test_few_steps_reduce_the_loss():
+    cfg = jn.TrainConfig(
+        seed=1, steps=20, batch=2, iters=2, lr=2e-3, warmup=1, net=TINY,
+        data=jn.DataConfig(height=32, width=64, max_disparity=8.0, max_motion=6.0, max_objects=1),
+    )
+    print(f"seed={cfg.seed}")
+    import equinox as eqx
+    import jax
+
+    model = jn.CorrespondenceNet(cfg.net, jax.random.PRNGKey(cfg.seed))
+    optim = jn.make_optimizer(cfg)
+    opt_state = optim.init(eqx.filter(model, eqx.is_array))
+    step = jn.make_train_step(cfg, optim)
+    b = jn.make_batch(cfg, 0)
+    np.testing.assert_array_equal(b["image1"], jn.make_batch(cfg, 0)["image1"])  # deterministic
+    batch = jn.Batch(**{k: jnp.asarray(v) for k, v in b.items()})
+    losses = []
+    for _ in range(12):
+        model, opt_state, m = step(model, opt_state, batch)
+        losses.append(float(m["loss"]))
+        assert np.isfinite(m["grad_norm"])
+    print(losses)
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
