@@ -76,7 +76,7 @@ def kitti_left():
 
 def _test_images(rng, kitti):
     """A real crop (sharp and blurred) and a synthetic scene with steps, lines and ramps."""
-    crop = kitti[150:150 + 90, 400:400 + 170] if kitti is not None else rng.uniform(0, 1, (90, 170)).astype(np.float32)
+    crop = kitti[150 : 150 + 90, 400 : 400 + 170]
     syn = np.zeros((90, 170), np.float32)
     syn[:, 40:] = 0.8  # sharp step
     syn[20:24, :] = 1.0  # thin line (Dirac-like)
@@ -127,7 +127,7 @@ def test_blur_extent_grows_with_gaussian_blur(kitti_left):
 def test_weather_presets_order_blur_extent(shared_data):
     """clear < light_rain < heavy_rain in mean BlurExtent over real KITTI frames
     (both cameras) corrupted at the working resolution 192×640."""
-    from weather_fixtures import corrupt_jit, kitti_pairs_192x640
+    from test_weather import corrupt_jit, kitti_pairs_192x640
 
     pairs = kitti_pairs_192x640(shared_data, (0, 25, 50))
     key = jax.random.key(0)

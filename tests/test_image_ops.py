@@ -106,7 +106,9 @@ def test_warp_backward_integer_flow_is_a_shift(rng):
 
 
 # ------------------------------------------------------------------------ resizing
-@pytest.mark.parametrize("src,dst", [((37, 53), (20, 31)), ((37, 53), (61, 90)), ((24, 32), (12, 16)), ((10, 9), (10, 21))])
+@pytest.mark.parametrize(
+    "src,dst", [((37, 53), (20, 31)), ((37, 53), (61, 90)), ((24, 32), (12, 16)), ((10, 9), (10, 21)), ((9, 13), (18, 26))]
+)
 def test_resize_bilinear_matches_cv2(rng, src, dst):
     img = _img(rng, *src)
     ref = cv2.resize(img, (dst[1], dst[0]), interpolation=cv2.INTER_LINEAR)

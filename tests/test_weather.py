@@ -2,7 +2,9 @@
 drift slowly, intensity ordering, closed forms of fog / exposure / noise statistics."""
 
 import dataclasses
+import pathlib
 
+import cv2
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -12,14 +14,54 @@ import pytest
 from jaxloc import image as im
 from jaxloc.config import config_from_dict
 from jaxloc.errors import JaxlocError
-from weather_fixtures import H, W, corrupt_jit, synthetic_scene
 
-KEY = jax.random.key(7)  # the weather key of every test here (fixed; printed on failure)
+# Shared with test_blur_index.py: one jitted corrupt_stereo (a single compilation for
+# every preset, since the config is a pytree) and images at the working size 192×640.
+H, W = 192, 640
+
+corrupt_jit = jax.jit(im.corrupt_stereo)
+# eager dispatch would compile every primitive separately: jit the helpers too
+layout_jit = jax.jit(im.raindrop_layout, static_argnums=(3, 4))
+fog_jit = jax.jit(im.add_fog)
+noise_jit = jax.jit(im.add_sensor_noise)
+hash_normal_jit = jax.jit(im.hash_normal, static_argnums=(1,))
+
+
+def kitti_pairs_192x640(shared: pathlib.Path, frames) -> list[tuple[jax.Array, jax.Array]]:
+    out = []
+    for k in frames:
+        pair = []
+        for cam in (0, 1):
+            img = cv2.imread(str(shared / "kitti_clip" / f"image_{cam}" / f"{k:06d}.png"), cv2.IMREAD_GRAYSCALE)
+            img = cv2.resize(img.astype(np.float32) / 255.0, (W, H), interpolation=cv2.INTER_AREA)
+            pair.append(jnp.asarray(img))
+        out.append(tuple(pair))
+    return out
+
+
+def synthetic_scene(seed: int = 0) -> np.ndarray:
+    """(192, 640) float32 in [0, 1]: sky, a textured road, blocks with sharp edges."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((H, W), np.float32)
+    img[: H // 3] = 0.85  # sky
+    v = np.arange(H)[:, None]
+    img[H // 3 :] = 0.35 + 0.1 * np.sin(np.arange(W)[None] / 7.0) * (v[H // 3 :] / H)
+    for _ in range(12):
+        u0, w = rng.integers(0, W - 40), rng.integers(15, 60)
+        top = rng.integers(H // 6, H // 2)
+        img[top : H // 2 + 10, u0 : u0 + w] = rng.uniform(0.1, 0.7)
+    noise = cv2.GaussianBlur(rng.uniform(-0.1, 0.1, (H, W)).astype(np.float32), (0, 0), 1.0)
+    return np.clip(img + noise, 0.0, 1.0).astype(np.float32)
+
+
+SEED = 7
+KEY = jax.random.key(SEED)  # the weather key of every test here
 CLEAN = im.WeatherConfig()
 
 
 @pytest.fixture(scope="module")
 def scene():
+    print(f"weather key seed={SEED}, scene seed=0")
     left = synthetic_scene(0)
     right = np.roll(left, -6, axis=1)  # a crude disparity: the right view is shifted
     return jnp.asarray(left), jnp.asarray(right)
@@ -76,8 +118,8 @@ def test_drops_differ_between_cameras(scene):
     left = np.asarray(scene[0])
     assert np.mean(np.abs(out_l - left) > 0.02) > 0.02  # drops are visible
     assert np.mean(np.abs(out_l - out_r) > 0.02) > 0.02  # ... and not the same ones
-    la = im.raindrop_layout(DROPS, jax.random.fold_in(KEY, 0), 0.0, H, W)
-    lb = im.raindrop_layout(DROPS, jax.random.fold_in(KEY, 1), 0.0, H, W)
+    la = layout_jit(DROPS, jax.random.fold_in(KEY, 0), 0.0, H, W)
+    lb = layout_jit(DROPS, jax.random.fold_in(KEY, 1), 0.0, H, W)
     assert not np.allclose(la.center_uv, lb.center_uv)
 
 
@@ -93,8 +135,8 @@ def test_drops_drift_slowly_between_frames(scene):
 
     # the layout: surviving drops slide straight down by at most drift·H·1.7 per 0.1 s
     key = jax.random.fold_in(KEY, 3)
-    la = im.raindrop_layout(DROPS, key, 5.0, H, W)
-    lb = im.raindrop_layout(DROPS, key, 5.1, H, W)
+    la = layout_jit(DROPS, key, 5.0, H, W)
+    lb = layout_jit(DROPS, key, 5.1, H, W)
     alive = np.asarray((la.alpha > 0) & (lb.alpha > 0) & (jnp.abs(la.radius - lb.radius) == 0))
     assert alive.sum() > 10
     du = np.asarray(lb.center_uv[:, 0] - la.center_uv[:, 0])[alive]
@@ -106,7 +148,7 @@ def test_drops_drift_slowly_between_frames(scene):
 def test_active_drop_count_follows_density():
     for density in (0.0, 0.1, 0.5, 1.0):
         cfg = dataclasses.replace(DROPS, drop_density=density, drop_lifetime_s=1e6)  # no fading at t = 0
-        layout = im.raindrop_layout(cfg, KEY, 0.0, H, W)
+        layout = layout_jit(cfg, KEY, 0.0, H, W)
         assert layout.alpha.shape == (cfg.max_drops,)
         n = int(np.ceil(density * cfg.max_drops))
         alpha = np.asarray(layout.alpha)
@@ -129,12 +171,12 @@ def test_fog_closed_form_with_and_without_depth():
     cfg = dataclasses.replace(CLEAN, fog_density=0.02, fog_airlight=0.7, fog_ref_depth_m=40.0)
     img = jnp.asarray(synthetic_scene(1)[:32, :48])
     depth = jnp.asarray(np.tile(np.linspace(1.0, 120.0, 48, dtype=np.float32), (32, 1))).at[:4].set(jnp.inf)
-    out = im.add_fog(cfg, img, depth)
+    out = fog_jit(cfg, img, depth)
     T = np.exp(-0.02 * np.minimum(np.asarray(depth), 1e4))
     np.testing.assert_allclose(out, np.asarray(img) * T + 0.7 * (1 - T), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(out[:4], 0.7, atol=1e-6)  # sky: all airlight
     T40 = np.exp(-0.02 * 40.0)
-    np.testing.assert_allclose(im.add_fog(cfg, img), np.asarray(img) * T40 + 0.7 * (1 - T40), rtol=1e-5)
+    np.testing.assert_allclose(fog_jit(cfg, img), np.asarray(img) * T40 + 0.7 * (1 - T40), rtol=1e-5)
     # differentiable in the (traced) fog density
     g = jax.grad(lambda b: jnp.sum(im.add_fog(eqx.tree_at(lambda c: c.fog_density, cfg, b), img)))(0.02)
     np.testing.assert_allclose(g, np.sum((0.7 - np.asarray(img)) * 40.0 * T40), rtol=1e-4)
@@ -190,18 +232,18 @@ def test_night_exposure_and_glare(scene):
 def test_sensor_noise_statistics():
     cfg = dataclasses.replace(CLEAN, noise_shot=0.004, noise_read=0.02)
     img = jnp.full((256, 256), 0.5, jnp.float32)
-    out = np.asarray(im.add_sensor_noise(KEY, img, cfg.noise_shot, cfg.noise_read))
+    out = np.asarray(noise_jit(KEY, img, cfg.noise_shot, cfg.noise_read))
     expect = np.sqrt(0.004 * 0.5 + 0.02**2)
     assert out.mean() == pytest.approx(0.5, abs=3 * expect / 256)
     assert out.std() == pytest.approx(expect, rel=0.02)
-    n = np.asarray(im.hash_normal(KEY, (512, 512))).astype(np.float64)
+    n = np.asarray(hash_normal_jit(KEY, (512, 512))).astype(np.float64)
     assert abs(n.mean()) < 0.01 and n.std() == pytest.approx(1.0, abs=0.01)
     kurt = np.mean(n**4) - 3
     assert kurt == pytest.approx(-0.3, abs=0.05)  # Irwin-Hall(4)
     for lag_axis in (0, 1):
         r = np.mean(n * np.roll(n, 1, axis=lag_axis))
         assert abs(r) < 0.01
-    assert not np.allclose(n[:8, :8], np.asarray(im.hash_normal(jax.random.key(8), (512, 512)))[:8, :8])
+    assert not np.allclose(n[:8, :8], np.asarray(hash_normal_jit(jax.random.key(8), (512, 512)))[:8, :8])
 
 
 def test_config_validation_and_presets():

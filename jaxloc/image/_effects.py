@@ -38,8 +38,8 @@ def add_fog(cfg: WeatherConfig, img: Float[Array, "H W"], depth: Float[Array, "H
     `depth` is metric z-depth (m, ``inf`` for sky); without it every pixel is at
     `fog_ref_depth_m` (a uniform contrast loss).
     """
-    d = jnp.full_like(img, cfg.fog_ref_depth_m) if depth is None else jnp.minimum(depth, _FAR_M)
-    T = jnp.exp(-cfg.fog_density * d)
+    d = jnp.asarray(cfg.fog_ref_depth_m, img.dtype) if depth is None else jnp.minimum(depth, _FAR_M)
+    T = jnp.exp(-cfg.fog_density * d)  # a scalar without depth: no per-pixel exp
     return img * T + cfg.fog_airlight * (1 - T)
 
 
@@ -159,6 +159,6 @@ def add_glare(
     rho2 = (dx * dx + dy * dy) / halo[:, None, None] ** 2
     window = jnp.clip(1 - (dx * dx + dy * dy) / R**2, 0.0, 1.0) ** 2  # no seam at the sprite edge
     # a saturated core, then a wide halo (scattering in the optics and the wet lens)
-    profile = (jnp.exp(-rho2 / (2 * 0.1**2)) + 0.3 * jnp.exp(-rho2 / (2 * 0.5**2))) * window
+    profile = (jnp.exp(-rho2 / (2 * 0.1**2)) + 0.5 * jnp.exp(-rho2 / (2 * 0.6**2))) * window
     light = splat(pu, pv, (b[:, None, None] * profile)[..., None], H, W)[..., 0]
     return _screen(img, light)

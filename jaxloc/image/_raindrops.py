@@ -129,7 +129,7 @@ def render_raindrops(cfg: WeatherConfig, drops: Raindrops, img: Float[Array, "H 
     color = jnp.clip(seen * rim + highlight, 0.0, 1.0)
 
     acc = splat(pu_h, pv_h, jnp.stack([cover, cover * color], -1), h, w)
-    acc = resize(acc, H, W, channels_last=True)
-    coverage = jnp.clip(acc[..., 0], 0.0, 1.0)
-    mean_color = acc[..., 1] / jnp.maximum(acc[..., 0], 1e-6)
+    acc = resize(jnp.moveaxis(acc, -1, 0), H, W)
+    coverage = jnp.clip(acc[0], 0.0, 1.0)
+    mean_color = acc[1] / jnp.maximum(acc[0], 1e-6)
     return img * (1 - coverage) + mean_color * coverage

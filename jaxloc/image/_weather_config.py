@@ -160,7 +160,7 @@ WEATHER_PRESETS: dict[str, WeatherConfig] = {
     "sun_glare": WeatherConfig(flare_intensity=0.9, flare_threshold=0.7, noise_shot=0.0004, noise_read=0.004),
     "fog": WeatherConfig(fog_density=0.03, fog_airlight=0.8, defocus_sigma=0.003, noise_shot=0.0004, noise_read=0.005),
     "light_rain": WeatherConfig(
-        drop_density=0.25, drop_radius=0.03, streak_density=0.25, streak_brightness=0.15,
+        drop_density=0.3, drop_radius=0.035, streak_density=0.3, streak_brightness=0.18,
         fog_density=0.004, fog_airlight=0.7, flare_intensity=0.4,
         noise_shot=0.0005, noise_read=0.005,
     ),  # fmt: skip
@@ -177,7 +177,7 @@ WEATHER_PRESETS: dict[str, WeatherConfig] = {
     "night_rain": WeatherConfig(
         drop_density=0.6, drop_radius=0.04, streak_density=0.5, streak_brightness=0.2,
         fog_density=0.008, fog_airlight=0.35, defocus_sigma=0.003,
-        night_gain=0.35, night_gamma=1.4, glare_density=0.75, glare_intensity=0.95, glare_radius=0.06,
+        night_gain=0.35, night_gamma=1.4, glare_density=0.75, glare_intensity=0.95, glare_radius=0.09,
         noise_shot=0.002, noise_read=0.02,
     ),  # fmt: skip
 }
