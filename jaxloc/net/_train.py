@@ -45,7 +45,9 @@ class DataConfig:
 
     - `source`: "pairs" (procedural layered pairs with exact flow, :mod:`jaxloc.net._pairs`),
       "synth" (clips of the rain city renderer, :mod:`jaxloc.synth`), or "mix" (both,
-      `synth_fraction` of each batch from the renderer).
+      `synth_fraction` of each batch from the renderer: temporal pairs of 3-frame clips,
+      all weather presets, moving vehicles on; the renderer costs seconds per clip on a
+      CPU, so "mix"/"synth" are meant for the GPU config).
     - `height`, `width`: image size (multiples of 8). `stereo_fraction`: share of
       left→right pairs (the rest are temporal). `presets` / `preset_weights`: weather.
     - `max_disparity`, `max_motion` (px), `max_objects`: ranges of the procedural pairs.
@@ -108,13 +110,41 @@ def _draw_pair(rng: np.random.Generator, d: DataConfig, kind: str | None = None,
     return sample_pair(rng, d.height, d.width, kind, preset, d.max_disparity, d.max_motion, d.max_objects)
 
 
+_SAMPLERS: dict = {}
+
+
+
+def _clip_pairs(cfg: TrainConfig, step: int, n: int, rng: np.random.Generator):
+    """`n` temporal pairs (GT flow with occlusions and moving vehicles) from rendered
+    rain-city clips of :class:`jaxloc.synth.ClipSampler` (all presets, moving objects on)."""
+    from jaxloc.net._pairs import FlowPair
+    from jaxloc.image import WEATHER_PRESETS
+    from jaxloc.synth import ClipSampler, SamplerConfig
+
+    d = cfg.data
+    key = (cfg.seed, d.height, d.width)
+    if key not in _SAMPLERS:
+        _SAMPLERS[key] = ClipSampler(
+            SamplerConfig(height=d.height, width=d.width, n_frames=3, presets=tuple(WEATHER_PRESETS), moving_objects=True), seed=cfg.seed
+        )
+    sampler = _SAMPLERS[key]
+    out = []
+    for k in range(n):
+        clip = sampler.sample(step * n + k)
+        i, j = (0, int(rng.integers(1, clip.n_frames))) if rng.uniform() < 0.5 else (int(rng.integers(1, clip.n_frames)), 0)
+        flow, valid = clip.flow(i, j)
+        out.append(FlowPair(clip.images[i, 0].astype(np.float32), clip.images[j, 0].astype(np.float32), flow, valid))
+    return out
+
+
 def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
     """The (deterministic) training batch of `step` as NumPy arrays."""
     rng = np.random.default_rng([cfg.seed, step])
     d = cfg.data
-    if d.source != "pairs":
-        raise JaxlocError("data.source", f"{d.source!r} needs jaxloc.synth.ClipSampler, not wired in yet; use 'pairs'")
-    pairs = [_draw_pair(rng, d) for _ in range(cfg.batch)]
+    n_synth = {"pairs": 0, "synth": cfg.batch, "mix": int(round(d.synth_fraction * cfg.batch))}[d.source]
+    pairs = [_draw_pair(rng, d) for _ in range(cfg.batch - n_synth)]
+    if n_synth:
+        pairs += _clip_pairs(cfg, step, n_synth, rng)
     return {
         "image1": np.stack([p.image1 for p in pairs]),
         "image2": np.stack([p.image2 for p in pairs]),
