@@ -20,3 +20,20 @@ from jaxloc.synth._render import (
 )
 from jaxloc.synth._sampler import Clip as Clip, ClipSampler as ClipSampler, SamplerConfig as SamplerConfig, gt_flow as gt_flow
 from jaxloc.synth._traffic import MAX_VEHICLES as MAX_VEHICLES, Traffic as Traffic, plan_traffic as plan_traffic
+from jaxloc.synth._route import (
+    lonlat_to_map as lonlat_to_map,
+    map_projection as map_projection,
+    map_to_lonlat as map_to_lonlat,
+    route_centreline as route_centreline,
+    write_route_geojson as write_route_geojson,
+    write_route_gpx as write_route_gpx,
+)
+from jaxloc.synth._sequence import (
+    SynthDrive as SynthDrive,
+    lighting_for_seed as lighting_for_seed,
+    prepare_drive as prepare_drive,
+    render_batches as render_batches,
+    rig_from_config as rig_from_config,
+    write_synth_sequence as write_synth_sequence,
+)
+from jaxloc.synth._weather import preset_names as preset_names

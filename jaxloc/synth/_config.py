@@ -66,7 +66,7 @@ class DriveConfig:
     lateral_accel_mps2: float = 2.2  # slows the car for turns
     max_yaw_rate_dps: float = 30.0  # a car's yaw-rate limit
     turn_radius_m: float = 9.0  # centreline fillet radius at intersections
-    straight_prob: float = 0.4  # at an intersection; the rest is split between turns
+    straight_prob: float = 0.65  # at an intersection; the rest is split between turns
     min_turns: int = 3
     stops: int = 2  # rests (traffic lights) along the route
     stop_min_s: float = 2.0

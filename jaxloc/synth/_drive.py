@@ -36,34 +36,64 @@ def resample_polyline(pts: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarra
     return np.stack([np.interp(s_new, s, pts[:, 0]), np.interp(s_new, s, pts[:, 1])], -1), s_new
 
 
-def fillet_polyline(pts: np.ndarray, radius: float, step: float = 0.5) -> np.ndarray:
-    """Round every corner of a polyline with a circular arc of ``radius`` (m).
+def _point_at(pts, s_cum, s):
+    k = int(np.clip(np.searchsorted(s_cum, s, side="right") - 1, 0, len(pts) - 2))
+    seg = pts[k + 1] - pts[k]
+    L = max(s_cum[k + 1] - s_cum[k], 1e-12)
+    return pts[k] + seg * (s - s_cum[k]) / L, seg / L
 
-    The cut-back at a corner is limited to half of each adjacent segment, so short
-    segments (sampled curves) get a smaller radius instead of overlapping arcs.
+
+def fillet_polyline(pts: np.ndarray, radius: float, step: float = 0.5) -> np.ndarray:
+    """Round the corners of a polyline into curves of about ``radius`` metres.
+
+    Corners are taken in order of decreasing turn angle; each claims an arclength window
+    ``±radius·tan(θ/2)`` (shrunk to stay clear of windows already claimed and of the
+    ends) that it replaces by a cubic Bézier tangent to the polyline at the window ends
+    (the circle-arc control length ``4/3·tan(θ/4)·r``). Vertices inside a window (the
+    samples of a curved road next to a junction) are absorbed into the turn. Gentle kinks
+    (< 60°) get a proportionally wider radius, as a road would.
     """
     pts = np.asarray(pts, np.float64)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    pts = pts[np.concatenate([[True], seg > 1e-9])]
+    if len(pts) < 3:
+        return pts
+    s_cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    u = np.diff(pts, axis=0)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    theta = np.arctan2(u[:-1, 0] * u[1:, 1] - u[:-1, 1] * u[1:, 0], np.sum(u[:-1] * u[1:], axis=1))
+    windows: list[tuple[float, float]] = []
+    for i in np.argsort(-np.abs(theta), kind="stable"):
+        th = abs(theta[i])
+        sv = s_cum[i + 1]
+        if th < 1e-4 or any(a <= sv <= b for a, b in windows):
+            continue
+        r_want = radius * min(max(np.deg2rad(60.0) / th, 1.0), 8.0)
+        lo = max([b for a, b in windows if b <= sv] + [0.0])
+        hi = min([a for a, b in windows if a >= sv] + [s_cum[-1]])
+        d = min(r_want * np.tan(min(th, 3.0) / 2), 0.45 * (sv - lo), 0.45 * (hi - sv))
+        if d > 1e-3:
+            windows.append((sv - d, sv + d))
+    windows.sort()
     out = [pts[0]]
-    for i in range(1, len(pts) - 1):
-        a, p, b = pts[i - 1], pts[i], pts[i + 1]
-        l1, l2 = np.linalg.norm(p - a), np.linalg.norm(b - p)
-        if l1 < 1e-9 or l2 < 1e-9:
-            continue
-        u1, u2 = (p - a) / l1, (b - p) / l2
-        theta = np.arctan2(u1[0] * u2[1] - u1[1] * u2[0], u1 @ u2)  # signed turn, left > 0
-        if abs(theta) < 1e-4:
-            out.append(p)
-            continue
-        d = min(radius * np.tan(abs(theta) / 2), 0.5 * l1, 0.5 * l2)
-        r = d / np.tan(abs(theta) / 2)
-        start = p - u1 * d
-        n1 = np.array([-u1[1], u1[0]]) * np.sign(theta)
-        centre = start + n1 * r
-        phi0 = np.arctan2(start[1] - centre[1], start[0] - centre[0])
-        n = max(2, int(np.ceil(abs(theta) * r / step)) + 1)
-        phis = phi0 + np.sign(theta) * np.linspace(0.0, abs(theta), n)
-        out.extend(centre + r * np.stack([np.cos(phis), np.sin(phis)], -1))
-    out.append(pts[-1])
+    k = 1
+    for a, b in windows:
+        while k < len(pts) - 1 and s_cum[k] < a:
+            out.append(pts[k])
+            k += 1
+        A, tA = _point_at(pts, s_cum, a)
+        B, tB = _point_at(pts, s_cum, b)
+        th = abs(np.arctan2(tA[0] * tB[1] - tA[1] * tB[0], tA @ tB))
+        chord = np.linalg.norm(B - A)
+        r = 0.5 * chord / max(np.sin(th / 2), 1e-9)
+        c = (4.0 / 3.0) * np.tan(th / 4) * r if th > 1e-6 else chord / 3
+        n = max(2, int(np.ceil((b - a) / step)) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        P1, P2 = A + c * tA, B - c * tB
+        out.extend((1 - t) ** 3 * A + 3 * (1 - t) ** 2 * t * P1 + 3 * (1 - t) * t**2 * P2 + t**3 * B)
+        while k < len(pts) - 1 and s_cum[k] <= b:
+            k += 1
+    out.extend(pts[k:])
     return np.asarray(out)
 
 
@@ -105,8 +135,9 @@ class Drive:
       ground position. `yaw`: (N,) rad, CCW from east. `speed`: (N,) m/s. `s`: (N,) m along
       the driven path.
     - `path_xy`, `path_s`, `path_yaw`: the dense driven lane path (0.25 m grid).
-    - `profile_t`, `profile_s`: the time-arclength profile beyond the last frame (for a
-      lead vehicle that drives the same profile ahead).
+    - `profile_t`, `profile_s`, `profile_v`: the time-arclength-speed profile, also beyond
+      the last frame (a lead vehicle drives the same profile ahead); constant
+      acceleration between its samples.
     - `centreline`: (V, 2) the route as a routing service returns it: vertices at
       intersections and along curves only, on the road centreline.
     - `centreline_dense`: the filleted centreline (0.25 m grid), `centreline_s` its arclength.
@@ -125,6 +156,7 @@ class Drive:
     path_yaw: np.ndarray
     profile_t: np.ndarray
     profile_s: np.ndarray
+    profile_v: np.ndarray
     centreline: np.ndarray
     centreline_dense: np.ndarray
     centreline_s: np.ndarray
@@ -143,8 +175,8 @@ class Drive:
         return xy, np.interp(s, self.path_s, self.path_yaw)
 
     def s_at_time(self, t: np.ndarray) -> np.ndarray:
-        """Arclength along the driven path at times ``t`` (s)."""
-        return np.interp(t, self.profile_t, self.profile_s)
+        """Arclength along the driven path at times ``t`` (s), constant acceleration between samples."""
+        return _profile_at(self.profile_t, self.profile_s, self.profile_v, np.asarray(t, np.float64))[0]
 
     def T_map_cam(self, mount_height: float) -> np.ndarray:
         """(N, 4, 4) left-camera poses in the map frame."""
@@ -154,6 +186,17 @@ class Drive:
         """(N, 4, 4) left-camera poses in the SLAM world frame (= first left camera; first = I)."""
         T = self.T_map_cam(mount_height)
         return np.linalg.inv(T[0])[None] @ T
+
+
+def _profile_at(pt, ps, pv, t):
+    """(s, v) at times t of a piecewise constant-acceleration profile."""
+    k = np.clip(np.searchsorted(pt, t, side="right") - 1, 0, len(pt) - 2)
+    dt = np.maximum(pt[k + 1] - pt[k], 1e-12)
+    a = (pv[k + 1] - pv[k]) / dt
+    tau = np.clip(t - pt[k], 0.0, dt)
+    s = ps[k] + pv[k] * tau + 0.5 * a * tau**2
+    s = np.where(t >= pt[-1], ps[-1] + pv[-1] * (t - pt[-1]), s)
+    return np.minimum(s, ps[-1]), pv[k] + a * tau
 
 
 def _walk(city: City, cfg: DriveConfig, rng: np.random.Generator, min_length: float):
@@ -223,6 +266,10 @@ def plan_drive(city: City, cfg: DriveConfig, n_frames: int, seed: int, min_lengt
 
     filleted = fillet_polyline(centreline, cfg.turn_radius_m)
     c_xy, c_s = resample_polyline(filleted, _DS)
+    # remove residual kinks (sampled curved roads) without moving the ends
+    c_xy = np.stack([_smooth(c_xy[:, 0], 9), _smooth(c_xy[:, 1], 9)], -1)
+    c_xy[:4], c_xy[-4:] = resample_polyline(filleted, _DS)[0][:4], resample_polyline(filleted, _DS)[0][-4:]
+    c_xy, c_s = resample_polyline(c_xy, _DS)
     c_yaw = _tangent_yaw(c_xy)
     normal = np.stack([-np.sin(c_yaw), np.cos(c_yaw)], -1)  # left of travel
     lane_centre = 0.5 * city.config.lane_width_m
@@ -235,7 +282,9 @@ def plan_drive(city: City, cfg: DriveConfig, n_frames: int, seed: int, min_lengt
     # offset along the resampled path (nearest centreline sample by arclength ratio)
     offset_p = np.interp(p_s / p_s[-1], c_s / c_s[-1], offset)
     p_yaw = _smooth(_tangent_yaw(p_xy), 5)
-    kappa = np.abs(np.gradient(_smooth(p_yaw, 9), p_s))
+    kappa = np.abs(np.gradient(p_yaw, p_s))
+    # conservative: the largest curvature within ±2 m (speed caps must hold along the whole turn)
+    kappa = np.max(np.stack([np.roll(kappa, k) for k in range(-8, 9)]), axis=0)
 
     # Cruise speed per route edge (by arclength), capped by curvature.
     edge_len = []
@@ -276,28 +325,26 @@ def plan_drive(city: City, cfg: DriveConfig, n_frames: int, seed: int, min_lengt
     dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-6)
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
     # dwell at the stops: duplicate the stop sample, shifted by the dwell time
-    prof_t, prof_s = [t_grid], [p_s]
     shift = np.zeros_like(t_grid)
     for idx, dur in zip(stop_idx, stop_dur):
         shift[idx + 1:] += dur
-    prof_t = t_grid + shift
     ins_t = t_grid[stop_idx] + shift[stop_idx] + stop_dur
-    prof_t = np.concatenate([prof_t, ins_t])
+    prof_t = np.concatenate([t_grid + shift, ins_t])
     prof_s = np.concatenate([p_s, p_s[stop_idx]])
+    prof_v = np.concatenate([v, np.zeros(len(stop_idx))])
     order = np.argsort(prof_t, kind="stable")
-    prof_t, prof_s = prof_t[order], prof_s[order]
+    prof_t, prof_s, prof_v = prof_t[order], prof_s[order], prof_v[order]
 
     t = np.arange(n_frames) / cfg.fps
     if prof_t[-1] < t[-1] + 5.0:
         # route too short for the frames at these speeds: plan a longer one
         return plan_drive(city, cfg, n_frames, seed, min_length=need * 1.6)
-    s = np.interp(t, prof_t, prof_s)
+    s, speed = _profile_at(prof_t, prof_s, prof_v, t)
     xy = np.stack([np.interp(s, p_s, p_xy[:, 0]), np.interp(s, p_s, p_xy[:, 1])], -1)
     yaw = np.interp(s, p_s, p_yaw)
-    speed = np.gradient(s, t) if n_frames > 1 else np.zeros(1)
     return Drive(
         t=t, xy=xy, yaw=yaw, speed=speed, s=s, path_xy=p_xy, path_s=p_s, path_yaw=p_yaw,
-        profile_t=prof_t, profile_s=prof_s, centreline=centreline, centreline_dense=c_xy, centreline_s=c_s,
+        profile_t=prof_t, profile_s=prof_s, profile_v=prof_v, centreline=centreline, centreline_dense=c_xy, centreline_s=c_s,
         route_nodes=np.asarray(nodes), route_edges=np.asarray(edges), stop_s=stop_s, stop_duration=stop_dur,
         lane_offset=offset_p, n_turns=int(turns), fps=float(cfg.fps),
     )

@@ -87,20 +87,7 @@ class Scene(eqx.Module):
         lo = 0.5 * (lo_c + hi_c) - 0.5 * n_cells * cell
         gx = lo[0] + (np.arange(n_cells) + 0.5) * cell
         gy = lo[1] + (np.arange(n_cells) + 0.5) * cell
-        pts = np.stack(np.meshgrid(gx, gy, indexing="xy"), -1).reshape(-1, 2).astype(np.float32)
-        near = np.empty((len(pts), 3), np.int32)
-        node = np.empty(len(pts), np.int32)
-        a, d = segs["a"], segs["b"] - segs["a"]
-        L2 = np.maximum((d**2).sum(-1), 1e-9)
-        for i in range(0, len(pts), 8192):
-            p = pts[i:i + 8192]
-            ap = p[:, None] - a[None]
-            t = np.clip((ap * d[None]).sum(-1) / L2, 0.0, 1.0)
-            d2 = ((ap - t[..., None] * d[None]) ** 2).sum(-1)
-            k = min(3, d2.shape[1])
-            top = np.argpartition(d2, k - 1, axis=1)[:, :k] if d2.shape[1] > k else np.argsort(d2, axis=1)[:, :k]
-            near[i:i + 8192] = np.pad(top, ((0, 0), (0, 3 - k)), mode="edge")
-            node[i:i + 8192] = np.argmin(((p[:, None] - city.nodes[None]) ** 2).sum(-1), axis=1)
+        near, node = _ground_grid(segs["a"], segs["b"], city.nodes, gx, gy, cell)
         # Pad the arrays to size buckets so that cities of similar size share one compiled
         # renderer (padding boxes have height -1 and are never hit).
         def up(n, m):
@@ -116,6 +103,50 @@ class Scene(eqx.Module):
             f(pad(b.material, nb, 0.0)), f(pad(table, ns, 1e5)), f(pad(city.nodes, nn, 1e5)), f(pad(city.node_radius(), nn, 0.0)),
             f(lo), float(cell), jnp.asarray(near), jnp.asarray(node),
         )
+
+
+def _seg_dist2(p, a, d, L2):
+    """Squared distances (P, C) of points (P, 2) to candidate segments (P, C, 2) or (C, 2)."""
+    ap = p[:, None] - a
+    t = np.clip((ap * d).sum(-1) / L2, 0.0, 1.0)
+    return ((ap - t[..., None] * d) ** 2).sum(-1)
+
+
+def _ground_grid(a, b, nodes, gx, gy, cell, coarse: int = 8, n_cand: int = 12):
+    """Per fine cell the 3 nearest segments (by distance at the cell centre) and the nearest node.
+
+    Coarse-to-fine: a coarse cell keeps every segment that can be among the 3 nearest of any
+    point inside it (distance at its centre within the 3rd smallest + its diagonal), so
+    the fine cells only test those candidates.
+    """
+    d, L2 = b - a, np.maximum(((b - a) ** 2).sum(-1), 1e-9)
+    S = len(a)
+    ny, nx = len(gy), len(gx)
+    cy_n, cx_n = -(-ny // coarse), -(-nx // coarse)
+    ccx = gx[0] - 0.5 * cell + (np.arange(cx_n) + 0.5) * coarse * cell
+    ccy = gy[0] - 0.5 * cell + (np.arange(cy_n) + 0.5) * coarse * cell
+    cpts = np.stack(np.meshgrid(ccx, ccy, indexing="xy"), -1).reshape(-1, 2)
+    d2 = _seg_dist2(cpts, a, d, L2)
+    k = min(n_cand, S)
+    cand = np.argsort(d2, axis=1)[:, :k]  # (Pc, k) nearest first
+    # a segment outside the candidates is farther than the k-th by more than the diagonal: safe
+    cand = cand.reshape(cy_n, cx_n, k)
+    near = np.empty((ny, nx, 3), np.int32)
+    node = np.empty((ny, nx), np.int32)
+    for j in range(cy_n):
+        rows = slice(j * coarse, min((j + 1) * coarse, ny))
+        pts = np.stack(np.meshgrid(gx, gy[rows], indexing="xy"), -1)  # (r, nx, 2)
+        ci = np.minimum(np.arange(nx) // coarse, cx_n - 1)
+        c = np.broadcast_to(cand[j, ci][None], pts.shape[:2] + (k,)).reshape(-1, k)
+        p = pts.reshape(-1, 2)
+        dd = _seg_dist2(p, a[c], d[c], L2[c])
+        order = np.argsort(dd, axis=1)[:, :3]
+        sel = np.take_along_axis(c, order, axis=1)
+        if sel.shape[1] < 3:
+            sel = np.pad(sel, ((0, 0), (0, 3 - sel.shape[1])), mode="edge")
+        near[rows] = sel.reshape(pts.shape[0], nx, 3)
+        node[rows] = np.argmin(((p[:, None] - nodes[None]) ** 2).sum(-1), axis=1).reshape(pts.shape[0], nx)
+    return near, node
 
 
 class DynamicBoxes(eqx.Module):
@@ -380,8 +411,8 @@ def _render_jit(scene, rig, cam_xy, cam_yaw, h, dynamic, light, n_boxes):
 def render_stereo(
     scene: Scene,
     rig: StereoRig,
-    cam_xy: Float[Array, "F 2"],
-    cam_yaw: Float[Array, " F"],
+    cam_xy: Float[ArrayLike, "F 2"],
+    cam_yaw: Float[ArrayLike, " F"],
     mount_height: Float[ArrayLike, ""],
     dynamic: DynamicBoxes,
     light: Lighting,
