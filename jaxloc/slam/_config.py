@@ -1,0 +1,132 @@
+"""Method configuration: the four methods of the paper are four YAML files of this shape.
+
+``configs/mds.yaml`` (MDS), ``mds_grp.yaml`` (+GRP), ``mds_grp_h.yaml`` (+GRP+H) and
+``mds_cgrp_h.yaml`` (+CGRP+H) differ only in the ``grp:`` and ``heuristics:`` switches;
+the scanned step reads them as array flags, so there is one code path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Literal
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from jaxloc.config import load_config
+from jaxloc.grp import GrpConfig, GrpParams
+from jaxloc.heuristics import HeuristicsConfig, HeuristicsParams
+
+__all__ = ["FrontendConfig", "FrontendParams", "MethodConfig", "MethodParams", "load_method_config"]
+
+
+class FrontendParams(eqx.Module):
+    """Array-valued frontend numbers (vmappable)."""
+
+    cull_threshold: Float[Array, ""]
+    oracle_eta: Float[Array, ""]
+    initial_invdepth: Float[Array, ""]
+    min_image_std: Float[Array, ""]
+    max_track_jump_m: Float[Array, ""]
+    min_track_support: Float[Array, ""]
+
+
+@dataclasses.dataclass(frozen=True)
+class FrontendConfig:
+    """The DROID-style frontend (the ``frontend:`` section).
+
+    Shape-setting (static): `buffer_size` K keyframes kept (the oldest leaves when full:
+    bounded memory, no global BA), `edge_radius` r (edges between buffer neighbours with
+    ``1 <= |i - j| <= r``, both directions, plus one stereo edge per keyframe),
+    `update_iters` (update-operator iterations per new keyframe, each followed by
+    `ba_steps` LM updates), `track_iters` (update iterations for a non-keyframe against
+    the last keyframe; the first is the motion filter's, at identity), `track_ba_steps`.
+
+    Numbers (arrays in :class:`FrontendParams`): `cull_threshold` — DROID's rule: after a
+    new keyframe, the one before it is removed when its mean induced flow (1/8 px) to its
+    predecessor is below this; `oracle_eta` — depth damping used with the oracle source;
+    `initial_invdepth` (1/m) of the very first keyframe (the stereo edge fixes it);
+    `min_image_std` — a frame whose intensity std is below this (all black / all white /
+    frozen) is not tracked: it keeps the prediction and is flagged; `max_track_jump_m` —
+    a tracked pose further than this (m) from the constant-velocity prediction is
+    rejected as degenerate (prediction kept, flagged); `min_track_support` — tracking
+    needs at least this mean confidence over the keyframe's pixels (else degenerate).
+    """
+
+    buffer_size: int = 8
+    edge_radius: int = 2
+    stereo_edges: bool = True
+    update_iters: int = 3
+    ba_steps: int = 2
+    track_iters: int = 3
+    track_ba_steps: int = 3
+    cull_threshold: float = 2.4
+    oracle_eta: float = 1e-3
+    initial_invdepth: float = 0.1
+    min_image_std: float = 0.01
+    max_track_jump_m: float = 2.0
+    min_track_support: float = 0.002
+
+    def __post_init__(self):
+        if self.buffer_size < 3:
+            raise ValueError(f"buffer_size must be >= 3, got {self.buffer_size}")
+        if not 1 <= self.edge_radius < self.buffer_size:
+            raise ValueError(f"edge_radius must be in [1, buffer_size), got {self.edge_radius}")
+        for name in ("update_iters", "ba_steps", "track_iters", "track_ba_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.initial_invdepth > 0:
+            raise ValueError("initial_invdepth must be > 0")
+
+    def to_params(self, dtype=jnp.float32) -> FrontendParams:
+        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        return FrontendParams(
+            f(self.cull_threshold), f(self.oracle_eta), f(self.initial_invdepth), f(self.min_image_std),
+            f(self.max_track_jump_m), f(self.min_track_support),
+        )
+
+
+class MethodParams(eqx.Module):
+    """Every tunable number of a method, as arrays (stack to vmap over configs)."""
+
+    frontend: FrontendParams
+    grp: GrpParams
+    heuristics: HeuristicsParams
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodConfig:
+    """A localization method (one YAML file in ``configs/``).
+
+    - `name`: the label in tables ("MDS", "MDS+GRP", "MDS+GRP+H", "MDS+CGRP+H").
+    - `source`: "learned" (the shipped correspondence network, or `weights`) or
+      "oracle" (ground-truth flow from a synthetic sequence's depth_0/ and poses.txt).
+    - `height`, `width`: working resolution (multiples of 8; frames are resized).
+    - `chunk`: frames per compiled scan call (streaming; memory O(chunk)).
+    """
+
+    name: str = "MDS"
+    source: Literal["learned", "oracle"] = "learned"
+    weights: str = ""
+    height: int = 192
+    width: int = 640
+    chunk: int = 32
+    frontend: FrontendConfig = dataclasses.field(default_factory=FrontendConfig)
+    grp: GrpConfig = dataclasses.field(default_factory=lambda: GrpConfig(enabled=False))
+    heuristics: HeuristicsConfig = dataclasses.field(default_factory=lambda: HeuristicsConfig(enabled=False))
+
+    def __post_init__(self):
+        if self.height % 8 or self.width % 8 or self.height < 16 or self.width < 16:
+            raise ValueError(f"height and width must be multiples of 8 and >= 16, got {self.height}x{self.width}")
+        if self.chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {self.chunk}")
+
+    def to_params(self, dtype=jnp.float32) -> MethodParams:
+        return MethodParams(self.frontend.to_params(dtype), self.grp.to_params(dtype), self.heuristics.to_params(dtype))
+
+
+def load_method_config(path: str | os.PathLike, overrides=()) -> MethodConfig:
+    """Load a method YAML (unknown keys are errors naming the file)."""
+    return load_config(MethodConfig, path, overrides)

@@ -1,0 +1,154 @@
+"""Running the VO over a sequence: chunks of frames streamed through one compiled scan.
+
+The host reads ``chunk`` frames at a time (:meth:`StereoSequence.chunks`), the device
+runs ``lax.scan(step)`` over them under one jit (compiled once: every chunk has the same
+shape, the last one padded), and the per-frame outputs are handed to a callback as
+soon as the chunk is done, so trajectories are flushed as they grow and no sequence is
+ever held whole in memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+
+from jaxloc.errors import JaxlocError
+from jaxloc.geometry import StereoRig
+from jaxloc.grp import Route, empty_route
+from jaxloc.slam._config import MethodConfig, MethodParams
+from jaxloc.slam._depth import sequence_invdepth
+from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
+from jaxloc.slam._step import FrameOutput, Pipeline, State, init_state, step
+
+__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy"]
+
+
+def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
+    """The configured correspondence source."""
+    if cfg.source == "oracle":
+        return OracleSource(rig_feat, jnp.asarray(cfg.frontend.oracle_eta, jnp.float32))
+    from jaxloc import net
+
+    model, _ = net.load_weights(cfg.weights) if cfg.weights else net.load_default()
+    return LearnedSource(model)
+
+
+def make_pipeline(cfg: MethodConfig, rig: StereoRig, source: CorrespondenceSource | None = None) -> Pipeline:
+    """Pipeline for a rig at the working resolution (the step runs at 1/8 of it)."""
+    rig_feat = rig.downsampled(8)
+    return Pipeline.make(source if source is not None else make_source(cfg, rig_feat), rig_feat, cfg.frontend)
+
+
+@eqx.filter_jit
+def _scan_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
+    return jax.lax.scan(lambda s, f: step(pipe, params, route, s, f), state, frames)
+
+
+def run_frames(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
+    """One compiled scan over stacked frames (leading axis = time). Returns (state, outputs)."""
+    return _scan_chunk(pipe, params, route, state, frames)
+
+
+def outputs_to_numpy(out: FrameOutput) -> dict[str, np.ndarray]:
+    return {f.name: np.asarray(getattr(out, f.name)) for f in dataclasses.fields(out)}
+
+
+@dataclasses.dataclass
+class RunResult:
+    """Per-frame outputs (numpy, only present frames), timing and the final state."""
+
+    times: np.ndarray  # (N,) seconds, the sequence's clock
+    outputs: dict[str, np.ndarray]
+    compile_s: float
+    run_s: float
+    state: State
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 4, 4) T_world_cam."""
+        return np.asarray(jaxlie.SE3(jnp.asarray(self.outputs["T_world_cam"])).as_matrix())
+
+    @property
+    def ms_per_frame(self) -> float:
+        return 1000.0 * self.run_s / max(len(self.times), 1)
+
+
+def _frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int) -> FrameData:
+    n = len(chunk.times)
+    gt_pose = np.zeros((n, 7), np.float32)
+    gt_inv = np.zeros((n, h8, w8), np.float32)
+    if cfg.source == "oracle":
+        if seq.poses is None:
+            raise JaxlocError(seq.path, "the oracle source needs ground-truth poses (poses.txt)")
+        T = jaxlie.SE3.from_matrix(jnp.asarray(seq.poses[chunk.index], jnp.float32))
+        gt_pose = np.asarray(T.wxyz_xyz)
+        for k, i in enumerate(chunk.index):
+            gt_inv[k] = sequence_invdepth(seq.path, int(seq.indices[i]), h8, w8)
+    return FrameData(
+        left=jnp.asarray(chunk.left),
+        right=jnp.asarray(chunk.right),
+        t=jnp.asarray(chunk.times - t0, jnp.float32),
+        present=jnp.asarray(chunk.valid),
+        gt_pose=jnp.asarray(gt_pose),
+        gt_invdepth=jnp.asarray(gt_inv),
+    )
+
+
+def run_sequence(
+    seq,
+    cfg: MethodConfig,
+    route: Route | None = None,
+    *,
+    params: MethodParams | None = None,
+    pipe: Pipeline | None = None,
+    on_chunk: Callable[[np.ndarray, dict[str, np.ndarray]], None] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> RunResult:
+    """Run the method over a :class:`jaxloc.data.StereoSequence` at the config's resolution.
+
+    `seq` must already be opened at (cfg.height, cfg.width). `on_chunk(times, outputs)`
+    receives each chunk's present frames as soon as they are computed; `progress(n)` the
+    number of frames done.
+    """
+    if (seq.height, seq.width) != (cfg.height, cfg.width):
+        raise JaxlocError(seq.path, f"sequence opened at {seq.height}x{seq.width}, config wants {cfg.height}x{cfg.width}")
+    pipe = pipe if pipe is not None else make_pipeline(cfg, seq.rig)
+    params = params if params is not None else cfg.to_params()
+    route = route if route is not None else empty_route()
+    h8, w8 = cfg.height // 8, cfg.width // 8
+    t0 = float(seq.times[0])
+    state = None
+    times, outs = [], []
+    compile_s = 0.0
+    run_s = 0.0
+    done = 0
+    for chunk in seq.chunks(cfg.chunk):
+        frames = _frame_data(chunk, t0, seq, cfg, h8, w8)
+        if state is None:
+            state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+            tc = time.perf_counter()
+            compiled = _scan_chunk.lower(pipe, params, route, state, frames).compile()
+            compile_s = time.perf_counter() - tc
+        tr = time.perf_counter()
+        state, out = compiled(pipe, params, route, state, frames)
+        o = outputs_to_numpy(out)
+        run_s += time.perf_counter() - tr
+        keep = np.asarray(chunk.valid)
+        o = {k: v[keep] for k, v in o.items()}
+        t = chunk.times[keep]
+        times.append(t)
+        outs.append(o)
+        done += int(keep.sum())
+        if on_chunk is not None:
+            on_chunk(t, o)
+        if progress is not None:
+            progress(done)
+    outputs = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+    return RunResult(np.concatenate(times), outputs, compile_s, run_s, state)

@@ -1,0 +1,152 @@
+"""Correspondence sources behind one interface: the learned update operator, or an oracle.
+
+A source turns frames into per-keyframe *features* (any pytree, stacked in the keyframe
+buffer), builds per-edge state for a batch of edges, and revises target coordinates:
+
+- :meth:`features` — one frame → its features.
+- :meth:`init_edges` — features of the edges' source and target frames → edge state.
+- :meth:`update` — edge state + current coordinates (induced by the BA's poses and
+  depths) → new edge state, target coordinates, confidence in (0, 1) and damping.
+
+The learned source is DROID-SLAM's: correlation pyramid + ConvGRU update operator.
+The oracle serves ground-truth flow computed from the synthetic renderer's depth and
+poses, for testing everything downstream of the network.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+from jaxtyping import Array, Bool, Float, Int, PyTree
+
+from jaxloc.geometry import Pinhole, StereoRig, pixel_grid, reproject
+
+__all__ = ["CorrespondenceSource", "LearnedSource", "OracleSource", "EdgeRevision", "FrameData"]
+
+
+class FrameData(eqx.Module):
+    """What the step receives per frame (one row of the scanned inputs).
+
+    `left`, `right`: (H, W) grayscale in [0, 1]; `t`: seconds since the first frame;
+    `present`: False on chunk padding (the step is then the identity);
+    `gt_pose`: (7,) wxyz_xyz ground-truth T_world_cam (oracle only, else zeros);
+    `gt_invdepth`: (h, w) ground-truth inverse depth at 1/8 (oracle only, else zeros).
+    """
+
+    left: Float[Array, "H W"]
+    right: Float[Array, "H W"]
+    t: Float[Array, ""]
+    present: Bool[Array, ""]
+    gt_pose: Float[Array, "7"]
+    gt_invdepth: Float[Array, "h w"]
+
+
+class EdgeRevision(eqx.Module):
+    """Output of one update on E edges (1/8-resolution pixels)."""
+
+    target: Float[Array, "E h w 2"]
+    confidence: Float[Array, "E h w"]
+    eta: Float[Array, "E h w"]
+
+
+class CorrespondenceSource(eqx.Module):
+    """Abstract correspondence source (see the module docstring)."""
+
+    @abc.abstractmethod
+    def features(self, frame: FrameData) -> PyTree[Array]: ...
+
+    @abc.abstractmethod
+    def init_edges(
+        self, feats_i: PyTree[Array], feats_j: PyTree[Array], is_stereo: Bool[Array, " E"], ii: Int[Array, " E"]
+    ) -> PyTree[Array]: ...
+
+    @abc.abstractmethod
+    def update(
+        self, edges: PyTree[Array], coords1: Float[Array, "E h w 2"], target: Float[Array, "E h w 2"]
+    ) -> tuple[PyTree[Array], EdgeRevision]: ...
+
+
+class _LearnedFeatures(eqx.Module):
+    fmap: Float[Array, "D h w"]
+    fmap_right: Float[Array, "D h w"]
+    net: Float[Array, "Hd h w"]
+    inp: Float[Array, "Cd h w"]
+
+
+class _LearnedEdges(eqx.Module):
+    pyramid: PyTree[Array]
+    net: Float[Array, "E Hd h w"]
+    inp: Float[Array, "E Cd h w"]
+    ii: Int[Array, " E"]
+
+
+class LearnedSource(CorrespondenceSource):
+    """DROID-style learned correspondences (:class:`jaxloc.net.CorrespondenceNet`)."""
+
+    model: eqx.Module
+
+    def features(self, frame: FrameData) -> _LearnedFeatures:
+        imgs = jnp.stack([frame.left, frame.right])
+        fmaps = self.model.encode_features(imgs)
+        net, inp = self.model.encode_context(frame.left[None])
+        return _LearnedFeatures(fmaps[0], fmaps[1], net[0], inp[0])
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        target_fmap = jnp.where(is_stereo[:, None, None, None], feats_i.fmap_right, feats_j.fmap)
+        pyramid = self.model.corr_pyramid(feats_i.fmap, target_fmap)
+        return _LearnedEdges(pyramid, feats_i.net, feats_i.inp, ii)
+
+    def update(self, edges, coords1, target):
+        h, w = coords1.shape[1:3]
+        coords0 = pixel_grid(h, w, coords1.dtype)
+        out = self.model.update_step(edges.pyramid, edges.net, edges.inp, coords0, coords1, target, edges.ii)
+        rev = EdgeRevision(coords1 + out.delta, out.confidence, out.eta)
+        return eqx.tree_at(lambda e: e.net, edges, out.net), rev
+
+
+class _OracleFeatures(eqx.Module):
+    gt_pose: Float[Array, "7"]
+    gt_invdepth: Float[Array, "h w"]
+
+
+class _OracleEdges(eqx.Module):
+    target: Float[Array, "E h w 2"]
+    valid: Float[Array, "E h w"]
+
+
+class OracleSource(CorrespondenceSource):
+    """Ground-truth correspondences from depth and poses (synthetic sequences only).
+
+    The target of pixel (u, v) of frame i in frame j (or i's right camera for a stereo
+    edge) is its reprojection with the true inverse depth and the true relative pose;
+    the confidence is 1 where that lands in frame j in front of the camera, else 0.
+    """
+
+    rig: StereoRig  # at feature resolution
+    eta: Float[Array, ""]
+
+    def features(self, frame: FrameData) -> _OracleFeatures:
+        return _OracleFeatures(frame.gt_pose, frame.gt_invdepth)
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        cam: Pinhole = self.rig.cam
+        h, w = feats_i.gt_invdepth.shape[1:]
+        T_w_i = jaxlie.SE3(feats_i.gt_pose)
+        T_w_j = jaxlie.SE3(feats_j.gt_pose)
+        T_j_i = T_w_j.inverse() @ T_w_i
+        T_stereo = jax.tree.map(lambda x: jnp.broadcast_to(x, T_j_i.wxyz_xyz.shape), self.rig.T_right_left())
+        T = jax.tree.map(lambda a, b: jnp.where(is_stereo[:, None], a, b), T_stereo, T_j_i)
+        grid = pixel_grid(h, w, feats_i.gt_invdepth.dtype)
+        inv = feats_i.gt_invdepth
+        uv, ok = jax.vmap(lambda Tk, d: reproject(cam, cam, Tk, grid, d))(T, inv)
+        inside = (uv[..., 0] >= 0) & (uv[..., 0] <= w - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= h - 1)
+        valid = ok & inside & (inv > 0)
+        return _OracleEdges(jnp.where(valid[..., None], uv, grid[None]), valid.astype(uv.dtype))
+
+    def update(self, edges, coords1, target):
+        eta = jnp.broadcast_to(self.eta, edges.valid.shape)
+        return edges, EdgeRevision(edges.target, edges.valid, eta)

@@ -1,0 +1,358 @@
+"""The pure VO step: one frame in, the new state and a :class:`FrameOutput` out.
+
+Per frame (DESIGN.md, "The scanned pipeline"):
+
+1. **Encode** the stereo pair (correspondence source features).
+2. **Motion filter / tracking**: an edge from the newest keyframe to the frame; its first
+   update at identity flow gives the mean flow (1/8 px) and the frame's mean confidence;
+   further iterations refine the target and a motion-only BA against the keyframe's
+   depth gives the frame's pose. Every input frame gets a pose this way — causal, so a
+   pose is final as soon as its frame is processed (SE3 interpolation between keyframes
+   would need the next keyframe, i.e. look-ahead the online localizer does not have).
+3. **Keyframe decision**: mean flow above the threshold (fixed, or the heuristics'
+   confidence-scaled one; rest, low-confidence mode and the max-gap rule included).
+4. **Keyframe**: anticipate its pose (GRP at turns, constant velocity otherwise, when
+   the GRP is on; else the tracked pose), insert it into the buffer (the oldest leaves
+   when full), then alternate update-operator iterations with dense BA (LM) over the
+   window's edges; the infeasible-turn check may replace the pose by the prediction and
+   cull the previous keyframe; otherwise DROID's frame-distance rule culls a redundant one.
+
+Failures are values: a blank frame, a BA that fails or returns non-finite values keep
+the prediction and are flagged in the output; no NaN ever reaches the state.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Bool, Float, Int, PyTree
+
+from jaxloc import ba, grp, heuristics
+from jaxloc.geometry import StereoRig, pixel_grid, reproject
+from jaxloc.slam._buffer import KeyframeBuffer, buffer_init, buffer_insert, buffer_remove, last_slot, window_edges
+from jaxloc.slam._config import FrontendConfig, MethodParams
+from jaxloc.slam._source import CorrespondenceSource, FrameData
+
+# LM termination tolerance: the VO runs a fixed small number of LM updates per solve;
+# optimistix's default Cauchy test (1e-4 on scaled variables) stops early, and in a
+# sliding window those inexact solves compound from keyframe to keyframe.
+_TOL = 1e-8
+
+__all__ = ["State", "FrameOutput", "Pipeline", "init_state", "step"]
+
+
+class State(eqx.Module):
+    """The whole VO state (a pytree whose size the config fixes, never the sequence)."""
+
+    buf: KeyframeBuffer
+    T_world_cam: jaxlie.SE3  # current frame
+    T_prev: jaxlie.SE3  # previous frame (constant-velocity prediction between frames)
+    history: grp.KeyframeHistory
+    heur: heuristics.HeuristicsState
+    n_frames: Int[Array, ""]
+    n_keyframes: Int[Array, ""]
+
+
+class FrameOutput(eqx.Module):
+    """Per-frame record (stacked over the scan).
+
+    `T_world_cam` / `T_predicted`: (7,) wxyz_xyz; `flow`: motion-filter mean flow (1/8
+    px); `threshold`: keyframe threshold used; `mode`: 0 normal, 1 low confidence;
+    `used_grp`: the keyframe's initial pose came from the route; `replaced`: the
+    infeasible-turn heuristic replaced it; `culled`: a keyframe was removed;
+    `bad_frame`: blank/degenerate input, prediction kept; `ba_ok`: BA (or tracking)
+    succeeded; `ba_result`: optimistix RESULTS code of the last solve; `n_buffer`:
+    keyframes in the buffer; `present`: False on chunk padding.
+    """
+
+    T_world_cam: Float[Array, "7"]
+    T_predicted: Float[Array, "7"]
+    is_keyframe: Bool[Array, ""]
+    confidence: Float[Array, ""]
+    flow: Float[Array, ""]
+    threshold: Float[Array, ""]
+    mode: Int[Array, ""]
+    used_grp: Bool[Array, ""]
+    replaced: Bool[Array, ""]
+    culled: Bool[Array, ""]
+    forced: Bool[Array, ""]
+    bad_frame: Bool[Array, ""]
+    ba_ok: Bool[Array, ""]
+    ba_result: Int[Array, ""]
+    ba_cost: Float[Array, ""]
+    n_buffer: Int[Array, ""]
+    present: Bool[Array, ""]
+
+
+class Pipeline(eqx.Module):
+    """Static parts of a run: the source, the rig at 1/8 resolution, the edge pattern."""
+
+    source: CorrespondenceSource
+    rig: StereoRig  # at feature (1/8) resolution
+    ii: Int[Array, " E"]
+    jj: Int[Array, " E"]
+    is_stereo: Bool[Array, " E"]
+    cfg: FrontendConfig = eqx.field(static=True)
+
+    @staticmethod
+    def make(source: CorrespondenceSource, rig_feat: StereoRig, cfg: FrontendConfig) -> "Pipeline":
+        ii, jj, st = window_edges(cfg.buffer_size, cfg.edge_radius, cfg.stereo_edges)
+        return Pipeline(source, rig_feat, jnp.asarray(ii), jnp.asarray(jj), jnp.asarray(st), cfg)
+
+
+def _se3_where(flag, a: jaxlie.SE3, b: jaxlie.SE3) -> jaxlie.SE3:
+    return jaxlie.SE3(jnp.where(flag, a.wxyz_xyz, b.wxyz_xyz))
+
+
+def _unit(T: jaxlie.SE3) -> jaxlie.SE3:
+    """Re-normalise the quaternion: float32 compositions drift off the unit sphere, and
+    jaxlie's inverse (a conjugate) is then wrong by |q|² — millimetres at 20 m."""
+    q = T.wxyz_xyz[..., :4]
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    return jaxlie.SE3(jnp.concatenate([q, T.wxyz_xyz[..., 4:]], axis=-1))
+
+
+def _finite_se3(T: jaxlie.SE3) -> Bool[Array, ""]:
+    return jnp.all(jnp.isfinite(T.wxyz_xyz))
+
+
+def _ba_ok(res: ba.BAResult) -> Bool[Array, ""]:
+    good = (res.result == optx.RESULTS.successful) | (res.result == optx.RESULTS.nonlinear_max_steps_reached)
+    return good & _finite_se3(res.poses) & jnp.all(jnp.isfinite(res.invdepth)) & jnp.isfinite(res.cost)
+
+
+def _result_code(res: ba.BAResult) -> Int[Array, ""]:
+    return jnp.asarray(res.result._value, jnp.int32)
+
+
+def _take1(tree: PyTree[Array], k) -> PyTree[Array]:
+    return jax.tree.map(lambda x: x[k], tree)
+
+
+def _edge_coords(pipe: Pipeline, T_world_cam: jaxlie.SE3, invdepth, ii, jj, is_stereo):
+    """Pixels of each edge's source keyframe reprojected into its target (1/8 px)."""
+    cam = pipe.rig.cam
+    h, w = invdepth.shape[1:]
+    T_i = _take1(T_world_cam, ii)
+    T_j = _take1(T_world_cam, jj)
+    T_j_i = T_j.inverse() @ T_i
+    T_st = jaxlie.SE3(jnp.broadcast_to(pipe.rig.T_right_left().wxyz_xyz, T_j_i.wxyz_xyz.shape))
+    T = _se3_where(is_stereo[:, None], T_st, T_j_i)
+    grid = pixel_grid(h, w, invdepth.dtype)
+    uv, _ = jax.vmap(lambda Tk, d: reproject(cam, cam, Tk, grid, d))(T, invdepth[ii])
+    return uv
+
+
+def _frame_distance(pipe: Pipeline, buf: KeyframeBuffer, a, b) -> Float[Array, ""]:
+    """DROID's keyframe distance: mean induced flow magnitude a↔b (1/8 px), both ways."""
+    ii = jnp.stack([a, b])
+    jj = jnp.stack([b, a])
+    uv = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii, jj, jnp.zeros(2, bool))
+    h, w = buf.invdepth.shape[1:]
+    grid = pixel_grid(h, w, uv.dtype)
+    return jnp.linalg.norm(uv - grid[None], axis=-1).mean()
+
+
+def init_state(pipe: Pipeline, example: FrameData) -> State:
+    """The state before the first frame (empty buffer, identity pose)."""
+    h, w = example.gt_invdepth.shape
+    feats = jax.eval_shape(pipe.source.features, example)
+    feats = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), feats)
+    buf = buffer_init(pipe.cfg.buffer_size, feats, h, w)
+    I = jaxlie.SE3.identity()
+    return State(
+        buf=buf,
+        T_world_cam=I,
+        T_prev=I,
+        history=grp.history_init(I, jnp.asarray(0.0)),
+        heur=heuristics.heuristics_init(jnp.asarray(0.0)),
+        n_frames=jnp.asarray(0, jnp.int32),
+        n_keyframes=jnp.asarray(0, jnp.int32),
+    )
+
+
+def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: jaxlie.SE3):
+    """Motion filter + tracking of the frame against the newest keyframe."""
+    cfg = pipe.cfg
+    buf = state.buf
+    k = last_slot(buf)
+    kf_feats = _take1(buf.feats, k)
+    add = lambda x: x[None]  # noqa: E731
+    one = jnp.zeros(1, jnp.int32)
+    edges = pipe.source.init_edges(jax.tree.map(add, kf_feats), jax.tree.map(add, feats), jnp.zeros(1, bool), one)
+    h, w = buf.invdepth.shape[1:]
+    grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
+    edges, rev = pipe.source.update(edges, grid, grid)
+    flow_mag = jnp.linalg.norm(rev.target - grid, axis=-1).mean()
+    confidence = rev.confidence.mean()
+    for _ in range(cfg.track_iters - 1):
+        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    T_kf = _take1(buf.T_world_cam, k)
+    poses = jaxlie.SE3(jnp.stack([T_kf.wxyz_xyz, T_pred.wxyz_xyz]))
+    inv = jnp.stack([buf.invdepth[k], buf.invdepth[k]])
+    weight = jnp.repeat(rev.confidence[..., None], 2, axis=-1)
+    res = ba.solve_motion_only(
+        poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
+        free=jnp.array([False, True]), max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL,
+    )  # fmt: skip
+    T_res = _unit(_take1(res.poses, 1))
+    jump = jnp.linalg.norm(T_res.translation() - T_pred.translation())
+    support = rev.confidence.mean()
+    ok = _ba_ok(res) & (buf.count > 0) & (jump < params.frontend.max_track_jump_m)
+    ok = ok & (support >= params.frontend.min_track_support)
+    T_track = _se3_where(ok, T_res, T_pred)
+    return T_track, flow_mag, confidence, ok, _result_code(res)
+
+
+def _stereo_invdepth(pipe: Pipeline, params: MethodParams, buf: KeyframeBuffer, feats) -> Float[Array, "h w"]:
+    """Initial inverse depth of a new keyframe from its own stereo edge.
+
+    For a rectified pair the right-camera target is ``u_r = u - fx·b·ρ`` exactly, so the
+    source's stereo revision gives ρ in closed form; pixels with low confidence (or a
+    disparity that is not positive) take the mean over the confident ones, or the
+    previous keyframe's mean (the first keyframe: `initial_invdepth`).
+    """
+    add = lambda x: x[None]  # noqa: E731
+    f1 = jax.tree.map(add, feats)
+    zero = jnp.zeros(1, jnp.int32)
+    edges = pipe.source.init_edges(f1, f1, jnp.ones(1, bool), zero)
+    h, w = buf.invdepth.shape[1:]
+    grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
+    edges, rev = pipe.source.update(edges, grid, grid)
+    for _ in range(pipe.cfg.track_iters - 1):
+        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    cam = pipe.rig.cam
+    disp = grid[0, ..., 0] - rev.target[0, ..., 0]
+    rho = disp / (cam.fx * pipe.rig.baseline)
+    good = (rev.confidence[0] > 0.5 * rev.confidence[0].max()) & (rho > 0) & (rho < 1.0 / 0.2)
+    prev_inv = buf.invdepth[last_slot(buf)]
+    fallback = jnp.where(buf.count > 0, prev_inv.mean(), params.frontend.initial_invdepth)
+    n_good = good.sum()
+    mean_good = jnp.where(n_good > 0, jnp.where(good, rho, 0.0).sum() / jnp.maximum(n_good, 1), fallback)
+    return jnp.where(good, rho, mean_good)
+
+
+def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, feats, T_track, index, culling):
+    """Insert the frame as a keyframe and run the windowed update ⇄ BA iterations."""
+    cfg = pipe.cfg
+    buf = state.buf
+    pred = grp.anticipate(params.grp, route, state.history, frame.t)
+    T_init = _unit(_se3_where(params.grp.enabled & (state.n_keyframes >= 1), pred.T_world_cam, T_track))
+    inv0 = _stereo_invdepth(pipe, params, buf, feats)
+    buf, slot = buffer_insert(buf, T_init, inv0, feats, frame.t, index)
+
+    ii, jj, st = pipe.ii, pipe.jj, pipe.is_stereo
+    edge_on = buf.valid[ii] & buf.valid[jj]
+    feats_i = _take1(buf.feats, ii)
+    feats_j = _take1(buf.feats, jj)
+    edges = pipe.source.init_edges(feats_i, feats_j, st, ii)
+    K = buf.size
+    free = buf.valid & (jnp.arange(K) > 0)  # gauge: the oldest keyframe in the window is held
+    coords1 = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii, jj, st)
+
+    def body(carry, _):
+        T, inv, edges, target, _ok, _code, _cost = carry
+        coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
+        edges, rev = pipe.source.update(edges, coords1, target)
+        w = rev.confidence * edge_on[:, None, None]
+        weight = jnp.repeat(w[..., None], 2, axis=-1)
+        # per-keyframe damping: mean of the edges leaving each keyframe (DROID's GraphAgg)
+        onehot = (ii[:, None] == jnp.arange(K)[None]).astype(w.dtype) * edge_on[:, None]
+        eta_k = jnp.einsum("ek,ehw->khw", onehot, rev.eta) / jnp.maximum(onehot.sum(0), 1.0)[:, None, None]
+        eta_k = jnp.where(buf.valid[:, None, None], eta_k, 1.0)
+        res = ba.solve(
+            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k,
+            n_fixed=0, pose_mask=buf.valid, free=free, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL,
+        )  # fmt: skip
+        ok = _ba_ok(res)
+        T = _se3_where(ok, _unit(res.poses), T)
+        inv = jnp.where(ok, res.invdepth, inv)
+        return (T, inv, edges, rev.target, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf)), None
+
+    init = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0))
+    (T, inv, _, _, ok, code, cost), _ = jax.lax.scan(body, init, None, length=cfg.update_iters)
+    buf = eqx.tree_at(lambda b: (b.T_world_cam, b.invdepth), buf, (T, inv))
+
+    # (a) infeasible turn: replace by the prediction, cull the previous keyframe.
+    T_kf = _take1(buf.T_world_cam, slot)
+    T_prev_kf = _take1(buf.T_world_cam, jnp.maximum(slot - 1, 0))
+    turn = heuristics.check_turn(params.heuristics, T_kf, T_prev_kf, pred.T_world_cam)
+    replaced = turn.replaced & (buf.count >= 2) & (state.n_keyframes >= 2)
+    T_kf = _unit(_se3_where(replaced, turn.T_world_cam, T_kf))
+    buf = eqx.tree_at(lambda b: b.T_world_cam, buf, jaxlie.SE3(buf.T_world_cam.wxyz_xyz.at[slot].set(T_kf.wxyz_xyz)))
+    # DROID's rule: the previous keyframe is redundant if it is close to its predecessor.
+    d = _frame_distance(pipe, buf, jnp.maximum(slot - 2, 0), jnp.maximum(slot - 1, 0))
+    redundant = (buf.count >= 3) & (d < params.frontend.cull_threshold) & culling
+    cull = replaced | redundant
+    buf = buffer_remove(buf, slot - 1, cull)
+    history = grp.history_push(state.history, T_kf, frame.t, replace_last=replaced)
+    return buf, history, T_kf, pred, replaced, cull, ok, code, cost
+
+
+def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData) -> tuple[State, FrameOutput]:
+    """Advance the VO by one frame (pure; see the module docstring)."""
+    feats = pipe.source.features(frame)
+    index = state.n_frames
+    # constant velocity between frames (the frame rate is constant)
+    T_pred = _unit(state.T_world_cam @ (state.T_prev.inverse() @ state.T_world_cam))
+    bad = (frame.left.std() < params.frontend.min_image_std) | (frame.right.std() < params.frontend.min_image_std)
+    bad = bad | ~jnp.all(jnp.isfinite(frame.left)) | ~jnp.all(jnp.isfinite(frame.right))
+
+    T_track, flow_mag, confidence, track_ok, track_code = _track(pipe, params, state, feats, T_pred)
+    speed = grp.constant_acceleration_speed(params.grp, state.history, frame.t)
+    heur_new, dec = heuristics.keyframe_step(params.heuristics, state.heur, confidence, flow_mag, frame.t, speed)
+    first = state.n_keyframes == 0
+    is_kf = (dec.is_keyframe | first) & ~bad & frame.present
+
+    def kf_branch(_):
+        buf, history, T_kf, pred, replaced, cull, ok, code, cost = _keyframe(
+            pipe, params, route, state, frame, feats, T_track, index, dec.culling_enabled
+        )
+        return buf, history, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost
+
+    def track_branch(_):
+        return (state.buf, state.history, T_track, T_pred, jnp.asarray(False), jnp.asarray(False),
+                jnp.asarray(False), track_ok, track_code, jnp.asarray(0.0))  # fmt: skip
+
+    buf, history, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost = jax.lax.cond(
+        is_kf, kf_branch, track_branch, None
+    )
+    T_new = _se3_where(bad | ~_finite_se3(T_new), T_pred, T_new)
+    T_new = _se3_where(_finite_se3(T_new), T_new, state.T_world_cam)
+    heur = heuristics.mark_keyframe(heur_new, frame.t, is_kf)
+    heur = jax.tree.map(lambda a, b: jnp.where(frame.present & ~bad, a, b), heur, state.heur)
+
+    new_state = State(
+        buf=buf,
+        T_world_cam=T_new,
+        T_prev=state.T_world_cam,
+        history=history,
+        heur=heur,
+        n_frames=state.n_frames + 1,
+        n_keyframes=state.n_keyframes + is_kf.astype(jnp.int32),
+    )
+    new_state = jax.tree.map(lambda a, b: jnp.where(frame.present, a, b), new_state, state)
+    out = FrameOutput(
+        T_world_cam=T_new.wxyz_xyz,
+        T_predicted=T_predicted.wxyz_xyz,
+        is_keyframe=is_kf,
+        confidence=confidence,
+        flow=flow_mag,
+        threshold=dec.threshold,
+        mode=jnp.asarray(dec.mode, jnp.int32),
+        used_grp=used_grp & is_kf,
+        replaced=replaced & is_kf,
+        culled=culled & is_kf,
+        forced=dec.forced & is_kf,
+        bad_frame=bad,
+        ba_ok=ok & ~bad,
+        ba_result=code,
+        ba_cost=cost,
+        n_buffer=buf.count,
+        present=frame.present,
+    )
+    return new_state, out
