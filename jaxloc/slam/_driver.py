@@ -126,20 +126,21 @@ def run_sequence(
     t0 = float(seq.times[0])
     state = None
     times, outs = [], []
-    compile_s = 0.0
-    run_s = 0.0
     done = 0
+    first_s = None
+    later: list[float] = []
     for chunk in seq.chunks(cfg.chunk):
         frames = _frame_data(chunk, t0, seq, cfg, h8, w8)
         if state is None:
             state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
-            tc = time.perf_counter()
-            compiled = _scan_chunk.lower(pipe, params, route, state, frames).compile()
-            compile_s = time.perf_counter() - tc
         tr = time.perf_counter()
-        state, out = compiled(pipe, params, route, state, frames)
-        o = outputs_to_numpy(out)
-        run_s += time.perf_counter() - tr
+        state, out = _scan_chunk(pipe, params, route, state, frames)
+        o = outputs_to_numpy(out)  # blocks until the chunk is done
+        dt = time.perf_counter() - tr
+        if first_s is None:
+            first_s = dt
+        else:
+            later.append(dt)
         keep = np.asarray(chunk.valid)
         o = {k: v[keep] for k, v in o.items()}
         t = chunk.times[keep]
@@ -150,5 +151,9 @@ def run_sequence(
             on_chunk(t, o)
         if progress is not None:
             progress(done)
+    # The first call compiles (unless cached); its run time is estimated by the others.
+    per_chunk = float(np.mean(later)) if later else 0.0
+    compile_s = max(first_s - per_chunk, 0.0) if later else first_s
+    run_s = (first_s - compile_s) + float(np.sum(later))
     outputs = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
     return RunResult(np.concatenate(times), outputs, compile_s, run_s, state)

@@ -35,14 +35,15 @@ class FrameData(eqx.Module):
     `present`: False on chunk padding (the step is then the identity);
     `gt_pose`: (7,) wxyz_xyz ground-truth T_world_cam (oracle only, else zeros);
     `gt_invdepth`: (h, w) ground-truth inverse depth at 1/8 (oracle only, else zeros).
+    Stacked over time (leading axis n) as the scan's input.
     """
 
-    left: Float[Array, "H W"]
-    right: Float[Array, "H W"]
-    t: Float[Array, ""]
-    present: Bool[Array, ""]
-    gt_pose: Float[Array, "7"]
-    gt_invdepth: Float[Array, "h w"]
+    left: Float[Array, "*n H W"]
+    right: Float[Array, "*n H W"]
+    t: Float[Array, "*n"]
+    present: Bool[Array, "*n"]
+    gt_pose: Float[Array, "*n 7"]
+    gt_invdepth: Float[Array, "*n h w"]
 
 
 class EdgeRevision(eqx.Module):

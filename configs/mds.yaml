@@ -1,0 +1,20 @@
+# MDS: bounded-memory DROID-style stereo VO (the paper's "Modified DROID-SLAM" baseline).
+# Fixed keyframe threshold (heuristics.fixed_threshold, DROID's 2.4), no route.
+name: MDS
+source: learned
+height: 192
+width: 640
+chunk: 32
+frontend:
+  buffer_size: 8
+  edge_radius: 2
+  update_iters: 3
+  ba_steps: 2
+  track_iters: 3
+  track_ba_steps: 3
+  cull_threshold: 2.4
+grp:
+  enabled: false
+heuristics:
+  enabled: false
+  fixed_threshold: 2.4

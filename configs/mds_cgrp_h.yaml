@@ -1,0 +1,29 @@
+# MDS+CGRP+H: conservative GRP (the predicted displacement from the previous keyframe
+# is halved, cgrp_factor 0.5) plus the keyframe heuristics (confidence-scaled threshold,
+# low-confidence mode, rest, 0.25 s max gap, infeasible-turn replacement).
+name: MDS+CGRP+H
+source: learned
+height: 192
+width: 640
+chunk: 32
+frontend:
+  buffer_size: 8
+  edge_radius: 2
+  update_iters: 3
+  ba_steps: 2
+  track_iters: 3
+  track_ba_steps: 3
+  cull_threshold: 2.4
+grp:
+  enabled: true
+  conservative: true
+  cgrp_factor: 0.5
+  curvature_threshold: 0.05
+heuristics:
+  enabled: true
+  turn_angle_deg: 40.0
+  confidence_low: 0.04
+  confidence_high: 0.1
+  threshold_low: 1.8
+  threshold_high: 2.4
+  max_gap_s: 0.25

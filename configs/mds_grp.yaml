@@ -1,0 +1,22 @@
+# MDS+GRP: the next keyframe's BA initialisation is anticipated along the global
+# reference path at turns (Menger curvature > 0.05), constant velocity otherwise.
+name: MDS+GRP
+source: learned
+height: 192
+width: 640
+chunk: 32
+frontend:
+  buffer_size: 8
+  edge_radius: 2
+  update_iters: 3
+  ba_steps: 2
+  track_iters: 3
+  track_ba_steps: 3
+  cull_threshold: 2.4
+grp:
+  enabled: true
+  conservative: false
+  curvature_threshold: 0.05
+heuristics:
+  enabled: false
+  fixed_threshold: 2.4

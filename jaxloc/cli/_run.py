@@ -1,0 +1,76 @@
+"""``jaxloc run SEQ_DIR --config METHOD.yaml``: localize one sequence (DESIGN.md contract)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import warnings
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run",
+        help="run a localization method on a stereo sequence",
+        description="Run a method (configs/mds*.yaml) on a sequence; writes trajectory.tum, frames.csv, "
+        "metrics.json, trajectory.png (and trajectory.geojson with a route) to --out.",
+    )
+    p.add_argument("seq_dir", metavar="SEQ_DIR")
+    p.add_argument("--config", required=True, help="method YAML, e.g. configs/mds_cgrp_h.yaml")
+    p.add_argument("--route", default=None, help="route file (GeoJSON, GPX, OSRM JSON, CSV); default: the sequence's")
+    p.add_argument("--route-fallback", action="store_true", help="a route that does not fit: warn and run as MDS")
+    p.add_argument("--start-latlon", default=None, metavar="LAT,LON", help="geo-position of the start")
+    p.add_argument("--out", default=None, help="output folder (default runs/<sequence>/<config name>)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    p.add_argument("--start", type=int, default=0, help="first frame")
+    p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
+    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _latlon(text: str):
+    from jaxloc.errors import JaxlocError
+
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise JaxlocError("--start-latlon", f"expected LAT,LON in degrees, got {text!r}") from None
+    return lat, lon
+
+
+def run(args: argparse.Namespace) -> int:
+    from jaxloc.data import SequenceWarning
+    from jaxloc.slam import load_method_config
+    from jaxloc.slam._run import open_for_method, resolve_route, run_method
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SequenceWarning)
+        warnings.simplefilter("always", UserWarning)
+        cfg = load_method_config(args.config, args.set)
+        seq = open_for_method(args.seq_dir, cfg, start=args.start, stride=args.stride, max_frames=args.max_frames)
+        start = _latlon(args.start_latlon) if args.start_latlon else None
+        loaded = resolve_route(seq, cfg, args.route, args.route_fallback, start)
+    for w in caught:
+        print(f"jaxloc: warning: {w.message}", file=sys.stderr)
+    out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / pathlib.Path(args.seq_dir).resolve().name / pathlib.Path(args.config).stem
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(seq), unit="frame", desc=cfg.name, file=sys.stderr, dynamic_ncols=True)
+
+    def progress(n):
+        if bar is not None:
+            bar.update(n - bar.n)
+
+    metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress)
+    if bar is not None:
+        bar.close()
+    summary = {k: metrics[k] for k in ("method", "frames", "keyframes", "ms_per_frame", "compile_s") if k in metrics}
+    for k in ("ate_m", "ate_2d_m", "rpe_m"):
+        if k in metrics:
+            summary[k] = metrics[k]
+    print(json.dumps(summary))
+    print(f"wrote {out}", file=sys.stderr)
+    return 0

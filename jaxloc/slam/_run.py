@@ -1,0 +1,205 @@
+"""One method on one sequence, end to end, with every output written safely.
+
+Used by ``jaxloc run`` and by batch evaluation. Outputs (DESIGN.md, command-line
+contract): ``trajectory.tum`` (a row per input frame), ``frames.csv`` (per-frame
+record: keyframes, confidence, threshold, mode, flags), ``metrics.json``,
+``trajectory.png``, ``config.yaml`` (the resolved config) and, with a route,
+``trajectory.geojson``. While running, ``trajectory.tum.partial`` grows chunk by chunk
+(flushed), so an interrupted run loses nothing already computed; the final files are
+written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import time
+import warnings
+from collections.abc import Callable
+
+import jaxlie
+import jax.numpy as jnp
+import numpy as np
+
+from jaxloc.config import config_to_dict, dump_config
+from jaxloc.data import SequenceWarning, Trajectory, open_sequence, write_tum
+from jaxloc.errors import JaxlocError
+from jaxloc.io import atomic_write_text
+from jaxloc.slam._config import MethodConfig
+from jaxloc.slam._driver import RunResult, run_sequence
+
+__all__ = ["open_for_method", "resolve_route", "run_method", "FRAME_COLUMNS"]
+
+FRAME_COLUMNS = (
+    "frame", "t", "is_keyframe", "confidence", "flow", "threshold", "mode", "used_grp", "replaced",
+    "culled", "forced", "bad_frame", "ba_ok", "ba_result", "n_buffer",
+)  # fmt: skip
+
+
+def open_for_method(path, cfg: MethodConfig, **options):
+    """Open a sequence at the method's working resolution (loader warnings pass through)."""
+    return open_sequence(path, size=(cfg.height, cfg.width), multiple_of=8, **options)
+
+
+def resolve_route(seq, cfg: MethodConfig, route_path=None, fallback: bool = False, start_latlon=None):
+    """The aligned route for a run, or None (MDS behaviour).
+
+    The route is `route_path`, else the sequence folder's route file, when the config
+    enables the GRP. Without any route file a GRP config is an error, or with
+    `fallback` a warning and MDS behaviour.
+    """
+    if not cfg.grp.enabled:
+        return None
+    from jaxloc.grp import load_route_for_sequence
+
+    path = route_path if route_path is not None else seq.route_path
+    if path is None:
+        msg = "the config enables the GRP but no route was given (--route) or found (route.geojson/.gpx/.json)"
+        if fallback:
+            warnings.warn(f"{seq.path}: {msg}; running without it (MDS behaviour)", SequenceWarning, stacklevel=2)
+            return None
+        raise JaxlocError(seq.path, msg)
+    start = start_latlon
+    if start is None and isinstance(seq.meta.get("start_latlon"), (list, tuple)):
+        start = tuple(float(v) for v in seq.meta["start_latlon"])
+    if start is None:
+        start = jaxlie.SE3.identity()
+    return load_route_for_sequence(path, start, cfg.grp, fallback=fallback)
+
+
+def _frames_csv(index: np.ndarray, times: np.ndarray, o: dict[str, np.ndarray]) -> str:
+    rows = [",".join(FRAME_COLUMNS)]
+    for k in range(len(times)):
+        vals = [str(int(index[k])), f"{times[k]:.6f}"]
+        for c in FRAME_COLUMNS[2:]:
+            v = o[c][k]
+            vals.append(f"{float(v):.6g}" if np.issubdtype(np.asarray(v).dtype, np.floating) else str(int(v)))
+        rows.append(",".join(vals))
+    return "\n".join(rows) + "\n"
+
+
+def _tum_rows(times: np.ndarray, wxyz_xyz: np.ndarray) -> str:
+    q, t = wxyz_xyz[:, :4], wxyz_xyz[:, 4:]
+    return "".join(
+        f"{times[k]:.6f} {t[k, 0]:.6f} {t[k, 1]:.6f} {t[k, 2]:.6f} {q[k, 1]:.9f} {q[k, 2]:.9f} {q[k, 3]:.9f} {q[k, 0]:.9f}\n"
+        for k in range(len(times))
+    )
+
+
+def _plot(path: pathlib.Path, est: np.ndarray, gt: np.ndarray | None, route_xz: np.ndarray | None, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if route_xz is not None:
+        ax.plot(route_xz[:, 0], route_xz[:, 1], color="0.7", lw=3, label="route (GRP)")
+    if gt is not None:
+        ax.plot(gt[:, 0], gt[:, 2], "k-", lw=1.5, label="ground truth")
+    ax.plot(est[:, 0], est[:, 2], "-", color="tab:red", lw=1.2, label="estimate")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best")
+    ax.set_title(title)
+    fig.tight_layout()
+    tmp = path.with_name(".tmp-" + path.name)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def run_method(
+    seq,
+    cfg: MethodConfig,
+    out_dir: str | os.PathLike,
+    loaded_route=None,
+    *,
+    config_path: str | None = None,
+    progress: Callable[[int], None] | None = None,
+    pipe=None,
+) -> dict:
+    """Run `cfg` on `seq` (opened with :func:`open_for_method`) and write all outputs.
+
+    Returns the metrics dict (also written to ``metrics.json``).
+    """
+    from jaxloc.metrics import ate, rpe
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    partial = out / "trajectory.tum.partial"
+    route = loaded_route.route if loaded_route is not None else None
+    t_start = time.perf_counter()
+    with open(partial, "w", encoding="utf-8") as f:
+
+        def on_chunk(times, o):
+            f.write(_tum_rows(times, o["T_world_cam"]))
+            f.flush()
+            os.fsync(f.fileno())
+
+        result: RunResult = run_sequence(seq, cfg, route, on_chunk=on_chunk, progress=progress, pipe=pipe)
+    wall = time.perf_counter() - t_start
+    o = result.outputs
+    poses = result.poses
+    est = Trajectory.from_matrices(result.times, poses)
+    write_tum(out / "trajectory.tum", est)
+    partial.unlink(missing_ok=True)
+    o_index = np.arange(len(result.times))
+    atomic_write_text(out / "frames.csv", _frames_csv(o_index, result.times, o))
+    dump_config(cfg, out / "config.yaml")
+
+    metrics = {
+        "method": cfg.name,
+        "sequence": str(seq.path),
+        "config": config_path,
+        "source": cfg.source,
+        "frames": int(len(result.times)),
+        "keyframes": int(o["is_keyframe"].sum()),
+        "ms_per_frame": result.ms_per_frame,
+        "compile_s": result.compile_s,
+        "wall_s": wall,
+        "failures": int((~o["ba_ok"]).sum()),
+        "bad_frames": int(o["bad_frame"].sum()),
+        "replaced": int(o["replaced"].sum()),
+        "grp_predictions": int(o["used_grp"].sum()),
+        "low_confidence_frames": int((o["mode"] == 1).sum()),
+        "mean_confidence": float(np.mean(o["confidence"])),
+        "route": loaded_route.geo.source if loaded_route is not None else None,
+        "resolved_config": config_to_dict(cfg),
+    }
+    gt_xyz = None
+    if seq.poses is not None and len(result.times) >= 3:
+        gt = Trajectory.from_matrices(seq.times, seq.poses)
+        gt_xyz = np.asarray(gt.positions)
+        try:
+            metrics["ate_m"] = ate(gt, est, "sim3").rmse
+            metrics["ate_2d_m"] = ate(gt, est, "sim3", two_d=True).rmse
+            metrics["ate_se3_m"] = ate(gt, est, "se3").rmse
+            metrics["rpe_m"] = rpe(gt, est).rmse
+            metrics["gt_length_m"] = float(gt.path_length())
+        except JaxlocError as e:  # degenerate (e.g. a vehicle that never moved)
+            metrics["ate_error"] = e.problem
+    route_xz = None
+    if loaded_route is not None:
+        r = loaded_route.route
+        route_xz = np.asarray(r.points)[: int(r.count)]
+        latlon = loaded_route.geo.world_to_latlon(np.asarray(est.positions)[:, [0, 2]])
+        geo = {
+            "type": "FeatureCollection",
+            "features": [
+                {
+                    "type": "Feature",
+                    "properties": {"name": f"{cfg.name} estimate", "frames": metrics["frames"]},
+                    "geometry": {"type": "LineString", "coordinates": [[float(lo), float(la)] for la, lo in latlon]},
+                }
+            ],
+        }
+        atomic_write_text(out / "trajectory.geojson", json.dumps(geo))
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    title = f"{cfg.name} — {pathlib.Path(seq.path).name}"
+    if "ate_m" in metrics:
+        title += f"  (ATE {metrics['ate_m']:.2f} m)"
+    _plot(out / "trajectory.png", np.asarray(est.positions), gt_xyz, route_xz, title)
+    return metrics

@@ -1,0 +1,61 @@
+"""An analytic test world for the VO: a ground plane and a large cylindrical wall.
+
+Depth is closed-form (ray–plane, ray–cylinder), so the oracle source's correspondences
+are exact and the VO must recover the drive up to float32 noise.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+
+from jaxloc import geometry as g
+
+GROUND_Y = 1.5  # the ground is 1.5 m below the camera (world y points down)
+WALL_CENTRE = (0.0, 15.0)
+WALL_RADIUS = 40.0
+
+
+def scene_invdepth(T_world_cam: jaxlie.SE3, cam: g.Pinhole, h: int, w: int) -> np.ndarray:
+    """Inverse depth (1/m) of every pixel; 0 where the ray hits nothing."""
+    uv = np.asarray(g.pixel_grid(h, w), np.float64)
+    d_cam = np.stack([(uv[..., 0] - float(cam.cx)) / float(cam.fx), (uv[..., 1] - float(cam.cy)) / float(cam.fy), np.ones((h, w))], -1)
+    M = np.asarray(T_world_cam.as_matrix(), np.float64)
+    d = d_cam @ M[:3, :3].T  # ray direction scaled so that its camera z is 1: t = depth
+    o = M[:3, 3]
+    dy = np.where(np.abs(d[..., 1]) > 1e-9, d[..., 1], 1e-9)
+    tg = (GROUND_Y - o[1]) / dy
+    z = np.where(tg > 0, tg, np.inf)
+    ox, oz = o[0] - WALL_CENTRE[0], o[2] - WALL_CENTRE[1]
+    A = d[..., 0] ** 2 + d[..., 2] ** 2
+    B = 2 * (ox * d[..., 0] + oz * d[..., 2])
+    C = ox * ox + oz * oz - WALL_RADIUS**2
+    disc = B * B - 4 * A * C
+    tc = (-B + np.sqrt(np.maximum(disc, 0))) / (2 * A)
+    z = np.minimum(z, np.where(disc > 0, tc, np.inf))
+    return np.where(np.isfinite(z), 1.0 / z, 0.0).astype(np.float32)
+
+
+def drive(n: int, fps: float = 16.0, v: float = 8.0) -> list[jaxlie.SE3]:
+    """15 m straight, a right turn of radius 12 m, then straight (T_world_cam per frame)."""
+    out = []
+    r = 12.0
+    arc = np.pi / 2 * r
+    for k in range(n):
+        s = v * k / fps
+        if s < 15:
+            psi, x, z = 0.0, 0.0, s
+        elif s < 15 + arc:
+            a = (s - 15) / r
+            psi, x, z = a, r - r * np.cos(a), 15 + r * np.sin(a)
+        else:
+            psi, x, z = np.pi / 2, r + (s - 15 - arc), 15 + r
+        out.append(jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_y_radians(psi), jnp.array([x, 0.0, z])))
+    return out
+
+
+def textures(n: int, h: int, w: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Random images (the oracle ignores them; they only have to look like frames)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.1, 0.9, (n, h, w)).astype(np.float32), rng.uniform(0.1, 0.9, (n, h, w)).astype(np.float32)

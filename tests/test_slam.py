@@ -1,0 +1,158 @@
+"""The scanned VO pipeline: buffer mechanics, oracle accuracy, robustness, CLI contract."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import pytest
+
+from jaxloc import geometry as g
+from jaxloc import grp, slam
+from jaxloc.heuristics import HeuristicsConfig
+from jaxloc.slam import FrontendConfig, MethodConfig
+
+from slam_scene import drive, scene_invdepth, textures
+
+H, W, N, CHUNK = 64, 192, 60, 20
+FPS = 16.0
+# At 1/8 of 64×192 (fx = 20 px) a frame moves ~0.1–0.8 px: the thresholds are scaled down.
+CFG = MethodConfig(
+    name="MDS-oracle",
+    source="oracle",
+    height=H,
+    width=W,
+    chunk=CHUNK,
+    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3),
+    heuristics=HeuristicsConfig(enabled=False, fixed_threshold=0.6),
+)
+
+
+def _rig():
+    return g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
+
+
+@pytest.fixture(scope="module")
+def world():
+    rig = _rig()
+    rf = rig.downsampled(8)
+    poses = drive(N, FPS)
+    inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
+    left, right = textures(N, H, W)
+    frames = slam.FrameData(
+        left=jnp.asarray(left),
+        right=jnp.asarray(right),
+        t=jnp.arange(N, dtype=jnp.float32) / FPS,
+        present=jnp.ones(N, bool),
+        gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32),
+        gt_invdepth=jnp.asarray(inv),
+    )
+    pipe = slam.make_pipeline(CFG, rig)
+    return rig, poses, frames, pipe
+
+
+def _run(pipe, frames, cfg=CFG):
+    params = cfg.to_params()
+    route = grp.empty_route()
+    state = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    outs = []
+    n = frames.t.shape[0]
+    for a in range(0, n, CHUNK):
+        chunk = jax.tree.map(lambda x: x[a : a + CHUNK], frames)
+        state, o = slam.run_frames(pipe, params, route, state, chunk)
+        outs.append(slam.outputs_to_numpy(o))
+    return state, {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+
+
+@pytest.fixture(scope="module")
+def oracle_run(world):
+    _, _, frames, pipe = world
+    return _run(pipe, frames)
+
+
+def test_window_edges_pattern():
+    ii, jj, st = slam.window_edges(8, 2, True)
+    assert len(ii) == 2 * (7 + 6) + 8  # 26 temporal edges (|i-j| <= 2, both ways) + 8 stereo
+    assert np.all(np.abs(ii - jj)[~st] >= 1) and np.all(np.abs(ii - jj)[~st] <= 2)
+    assert np.all(ii[st] == jj[st])
+    pairs = set(zip(ii[~st].tolist(), jj[~st].tolist()))
+    assert all((j, i) in pairs for i, j in pairs)
+
+
+def test_buffer_insert_evicts_oldest_and_remove_shifts():
+    feats = {"a": jnp.zeros(3)}
+    buf = slam.buffer_init(4, feats, 2, 2)
+    T = lambda x: jaxlie.SE3.from_translation(jnp.array([x, 0.0, 0.0]))  # noqa: E731
+    for k in range(6):
+        buf, slot = slam.buffer_insert(buf, T(float(k)), jnp.full((2, 2), float(k)), {"a": jnp.full(3, float(k))}, jnp.asarray(k * 0.1), jnp.asarray(k))
+        assert int(slot) == min(k, 3)
+    np.testing.assert_array_equal(buf.frame, [2, 3, 4, 5])  # oldest two left, order kept
+    np.testing.assert_allclose(buf.T_world_cam.translation()[:, 0], [2, 3, 4, 5])
+    np.testing.assert_allclose(buf.feats["a"][:, 0], [2, 3, 4, 5])
+    kept = slam.buffer_remove(buf, jnp.asarray(2), jnp.asarray(False))
+    np.testing.assert_array_equal(kept.frame, buf.frame)
+    rem = slam.buffer_remove(buf, jnp.asarray(2), jnp.asarray(True))
+    np.testing.assert_array_equal(rem.frame, [2, 3, 5, -1])
+    np.testing.assert_array_equal(rem.valid, [True, True, True, False])
+    assert int(rem.count) == 3
+    np.testing.assert_allclose(rem.invdepth[:3, 0, 0], [2, 3, 5])
+    buf2, slot = slam.buffer_insert(rem, T(9.0), jnp.full((2, 2), 9.0), {"a": jnp.full(3, 9.0)}, jnp.asarray(0.9), jnp.asarray(9))
+    assert int(slot) == 3
+    np.testing.assert_array_equal(buf2.frame, [2, 3, 5, 9])
+
+
+def test_oracle_recovers_drive_with_turn(world, oracle_run):
+    _, poses, _, _ = world
+    _, o = oracle_run
+    est = np.asarray(jaxlie.SE3(jnp.asarray(o["T_world_cam"])).translation())
+    gt = np.asarray(jnp.stack([T.translation() for T in poses]))
+    assert est.shape == (N, 3) and np.all(np.isfinite(est))
+    err = np.linalg.norm(est - gt, axis=1)
+    length = np.linalg.norm(np.diff(gt, axis=0), axis=1).sum()
+    print(f"max error {err.max():.4f} m over {length:.1f} m, keyframes {int(o['is_keyframe'].sum())}")
+    # exact correspondences: metric (stereo) scale and no drift, without any alignment
+    assert err.max() < 0.005 * length
+    assert o["is_keyframe"][0] and o["is_keyframe"].sum() >= 5
+    assert o["ba_ok"].all() and not o["bad_frame"].any()
+    assert np.all(o["n_buffer"] <= CFG.frontend.buffer_size)
+
+
+def test_state_size_does_not_depend_on_sequence_length(world, oracle_run):
+    _, _, frames, pipe = world
+    state, _ = oracle_run
+    fresh = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    shapes = lambda s: [(x.shape, x.dtype) for x in jax.tree.leaves(s)]  # noqa: E731
+    assert shapes(state) == shapes(fresh)
+
+
+def test_blank_and_nan_frames_keep_the_prediction(world):
+    _, poses, frames, pipe = world
+    left = np.array(frames.left)
+    right = np.array(frames.right)
+    left[20], right[20] = 0.0, 0.0  # all black
+    left[21], right[21] = 1.0, 1.0  # all white
+    left[40] = np.nan  # a corrupt decode
+    bad = frames.__class__(jnp.asarray(left), jnp.asarray(right), frames.t, frames.present, frames.gt_pose, frames.gt_invdepth)
+    _, o = _run(pipe, bad)
+    T = o["T_world_cam"]
+    assert np.all(np.isfinite(T))
+    np.testing.assert_array_equal(np.flatnonzero(o["bad_frame"]), [20, 21, 40])
+    assert not o["is_keyframe"][[20, 21, 40]].any() and not o["ba_ok"][[20, 21, 40]].any()
+    est = np.asarray(jaxlie.SE3(jnp.asarray(T)).translation())
+    gt = np.asarray(jnp.stack([p.translation() for p in poses]))
+    # constant-velocity through the gap, then tracking resumes
+    assert np.linalg.norm(est - gt, axis=1).max() < 0.2
+
+
+def test_padding_frames_do_not_change_the_state(world, oracle_run):
+    _, _, frames, pipe = world
+    state, o = oracle_run
+    pad = jax.tree.map(lambda x: x[:CHUNK], frames)
+    pad = slam.FrameData(pad.left, pad.right, pad.t, jnp.zeros(CHUNK, bool), pad.gt_pose, pad.gt_invdepth)
+    state2, o2 = slam.run_frames(pipe, CFG.to_params(), grp.empty_route(), state, pad)
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state2)):
+        np.testing.assert_array_equal(a, b)
+    assert not np.asarray(o2.is_keyframe).any()
