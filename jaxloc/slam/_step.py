@@ -187,7 +187,10 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     h, w = buf.invdepth.shape[1:]
     grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
     edges, rev = pipe.source.update(edges, grid, grid)
-    flow_mag = jnp.linalg.norm(rev.target - grid, axis=-1).mean()
+    # mean flow over the pixels the source has a correspondence for (all of them for the
+    # learned operator, as DROID's motion filter; the oracle has none on sky/out of view)
+    has = (rev.confidence > 0).astype(grid.dtype)
+    flow_mag = (jnp.linalg.norm(rev.target - grid, axis=-1) * has).sum() / jnp.maximum(has.sum(), 1.0)
     confidence = rev.confidence.mean()
     for _ in range(cfg.track_iters - 1):
         edges, rev = pipe.source.update(edges, rev.target, rev.target)
