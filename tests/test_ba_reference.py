@@ -95,12 +95,15 @@ def test_se3_exp_and_left_jacobian_match_scipy_expm(x64):
 
 def test_edge_jacobians_match_jacfwd(problem):
     xi, d = _chart_point(problem, SEED + 1)
-    jac = jax.jit(ba.edge_jacobians)(problem, xi, d)
 
     def uv(problem, xi, d):
         return ba.warp(problem, *ba.retract(problem, xi, d))[1]
 
-    J_xi, J_dense_d = jax.jit(jax.jacfwd(uv, argnums=(1, 2)))(problem, xi, d)  # (E,N,2,K,6), (E,N,2,K,H,W)
+    @jax.jit
+    def both(problem, xi, d):
+        return ba.edge_jacobians(problem, xi, d), jax.jacfwd(uv, argnums=(1, 2))(problem, xi, d)
+
+    jac, (J_xi, J_dense_d) = both(problem, xi, d)  # (E,N,2,K,6), (E,N,2,K,H,W)
     J_dense_d = np.asarray(J_dense_d).reshape(J_dense_d.shape[:3] + (K, H * W))
     valid = np.asarray(jac.weight[..., 0] > 0)
     ii, jj, st = map(np.asarray, (problem.ii, problem.jj, problem.is_stereo))
@@ -128,7 +131,7 @@ def test_edge_jacobians_match_jacfwd(problem):
     assert checked_pose >= 4
 
 
-_variable_scale = jax.jit(ba.variable_scale, static_argnums=(1,))
+_variable_scale = jax.jit(ba.variable_scale)  # μ₀ traced: one compilation
 
 
 @pytest.fixture(scope="module")
@@ -147,14 +150,19 @@ def test_normal_equations_and_schur_match_dense(problem, scaled):
         r, r_eta = ba.scaled_residuals((yp, yd), args)
         return jnp.concatenate([r.ravel(), r_eta.ravel()])
 
-    r = jax.jit(flat_res)(*y)
-    Jp, Jd = jax.jit(jax.jacfwd(flat_res, argnums=(0, 1)))(*y)
+    lams = (1.0, 1e-3)
+
+    @eqx.filter_jit
+    def everything(descent, y):
+        neq = descent._system(y)
+        return flat_res(*y), jax.jacfwd(flat_res, argnums=(0, 1))(*y), neq, [ba.schur_solve(neq, x, x) for x in lams]
+
+    descent = ba.SchurDampedNewtonDescent(problem, s_p, s_d)
+    r, (Jp, Jd), neq, sols = everything(descent, y)
     J = np.concatenate([np.asarray(Jp).reshape(r.shape[0], -1), np.asarray(Jd).reshape(r.shape[0], -1)], 1)
     Hd = J.T @ J
     g = J.T @ np.asarray(r)
     P = 6 * K
-    descent = ba.SchurDampedNewtonDescent(problem, s_p, s_d)
-    neq = eqx.filter_jit(lambda d, y: d._system(y))(descent, y)
     np.testing.assert_allclose(neq.H_pp, Hd[:P, :P], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(neq.B.reshape(P, -1), Hd[:P, P:], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(neq.H_dd.ravel(), np.diag(Hd[P:, P:]), rtol=1e-9, atol=1e-9)
@@ -166,11 +174,10 @@ def test_normal_equations_and_schur_match_dense(problem, scaled):
     held = np.repeat(~np.asarray(problem.free), 6)
     np.testing.assert_array_equal(np.asarray(neq.held), held)
     assert np.abs(Hd[:P][held]).max() == 0
-    for lam in (1.0, 1e-3):
+    for lam, (dp, dd) in zip(lams, sols):
         A = Hd + lam * np.eye(Hd.shape[0])
         A[:P, :P] += np.diag(held.astype(float))
         ref = np.linalg.solve(A, -g)
-        dp, dd = jax.jit(ba.schur_solve)(neq, lam, lam)
         np.testing.assert_allclose(dp, ref[:P], rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(dd.ravel(), ref[P:], rtol=1e-8, atol=1e-10)
         assert np.all(np.asarray(dp)[held] == 0)
@@ -181,24 +188,20 @@ def _fn(y, args):
 
 
 @eqx.filter_jit
-def _init(solver, y0, args):
+def _iterates(solver, y0, args, n: int):
+    """Drive an optimistix least-squares solver by hand (init, then n steps), recording each step."""
     f_struct, aux_struct = jax.eval_shape(lambda: _fn(y0, args))
-    return solver.init(_fn, y0, args, {}, f_struct, aux_struct, frozenset())
+    state = solver.init(_fn, y0, args, {}, f_struct, aux_struct, frozenset())
 
+    dynamic, static = eqx.partition(state, eqx.is_array)  # the state holds a jaxpr
 
-@eqx.filter_jit
-def _step(solver, y, args, state):
-    y, state, _ = solver.step(_fn, y, args, {}, state, frozenset())
-    return y, state
+    def body(carry, _):
+        y, dynamic = carry
+        y, state, _ = solver.step(_fn, y, args, {}, eqx.combine(dynamic, static), frozenset())
+        dynamic = eqx.filter(state, eqx.is_array)
+        return (y, dynamic), (y, state.y_eval, state.search_state.step_size, state.terminate)
 
-
-def _iterates(solver, y0, args, n):
-    """Drive an optimistix least-squares solver by hand, recording every step."""
-    state = _init(solver, y0, args)
-    y, out = y0, []
-    for _ in range(n):
-        y, state = _step(solver, y, args, state)
-        out.append((y, state.y_eval, state.search_state.step_size, state.terminate))
+    _, out = jax.lax.scan(body, (y0, dynamic), None, length=n)
     return out
 
 
@@ -214,19 +217,17 @@ def test_structured_lm_iterates_equal_dense_qr_lm(problem):
         ref = optx.LevenbergMarquardt(1e-8, 1e-8, norm=optx.rms_norm, linear_solver=lx.QR())
         a = _iterates(ours, y0, args, 8)
         b = _iterates(ref, y0, args, 8)
-        sizes = []
-        for (ya, ea, sa, ta), (yb, eb, sb, tb) in zip(a, b):
-            for u, v in zip(jax.tree_util.tree_leaves((ya, ea)), jax.tree_util.tree_leaves((yb, eb))):
-                np.testing.assert_allclose(u, v, rtol=1e-6, atol=1e-6 * (1 + float(jnp.abs(v).max())))
-            np.testing.assert_allclose(sa, sb, rtol=1e-12)
-            assert bool(ta) == bool(tb)
-            sizes.append(float(sa))
-        assert max(sizes) > 1.0  # the trust region grew (accepted good steps)
+        for u, v in zip(jax.tree_util.tree_leaves(a[:2]), jax.tree_util.tree_leaves(b[:2])):
+            np.testing.assert_allclose(u, v, rtol=1e-6, atol=1e-6 * (1 + float(jnp.abs(v).max())))
+        np.testing.assert_allclose(a[2], b[2], rtol=1e-12)  # same trust-region radii
+        np.testing.assert_array_equal(a[3], b[3])  # same termination decisions
+        sizes = np.asarray(a[2])
+        assert sizes.max() > 1.0  # the trust region grew (accepted good steps)
         if mu0 == 1e-5:
-            assert min(np.diff(sizes)) < 0  # ... and shrank (a rejected step)
+            assert np.diff(sizes).min() < 0  # ... and shrank (a rejected step)
         # The iterates did move and reduced the cost.
         c0 = ba.cost(problem, jnp.zeros((K, 6)), jnp.zeros((K, H, W)))
-        c1 = ba.cost(problem, a[-1][0][0] / s_p, a[-1][0][1] / s_d)
+        c1 = ba.cost(problem, a[0][0][-1] / s_p, a[0][1][-1] / s_d)
         assert float(c1) < 0.8 * float(c0)
 
 
@@ -237,25 +238,32 @@ def gn_fn(window):
     def loss(weight_scale, target_shift):
         r = ba.gauss_newton(
             w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo,
-            w.target + target_shift, w.weight * weight_scale, w.eta, n_fixed=1, num_iters=2,
+            w.target + target_shift, w.weight * weight_scale, w.eta, n_fixed=1, num_iters=3,
         )  # fmt: skip
-        return jnp.sum(r.poses.translation() ** 2) + jnp.mean(r.invdepth**2)
+        value = jnp.sum(r.poses.translation() ** 2) + jnp.mean(r.invdepth**2)
+        return value, (r.cost, r.initial_cost)
 
-    return jax.jit(loss), jax.jit(jax.grad(loss, argnums=(0, 1)))
+    # One compilation serves both the gradient and the finite differences.
+    return jax.jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))
 
 
-def test_gauss_newton_gradient_matches_finite_differences(window, gn_fn):
-    loss, grad = gn_fn
+def test_gauss_newton_converges_and_gradient_matches_finite_differences(window, gn_fn):
     rng = np.random.default_rng(SEED + 3)
-    scale = jnp.asarray(1.0 + 0.2 * rng.random(window.weight.shape))
+    ones = jnp.ones_like(window.weight)
     shift = jnp.zeros_like(window.target)
-    g_scale, g_shift = grad(scale, shift)
+    (_, (cost, cost0)), _ = gn_fn(ones, shift)
+    # DROID-style GN descends (LM's minimum on this window, 40.72, is ~0.80 of the start).
+    assert float(cost) < 0.82 * float(cost0)
+    scale = jnp.asarray(1.0 + 0.2 * rng.random(window.weight.shape))
+    (_, _), (g_scale, g_shift) = gn_fn(scale, shift)
     assert np.isfinite(np.asarray(g_scale)).all() and np.isfinite(np.asarray(g_shift)).all()
     for _ in range(3):
         d1 = jnp.asarray(rng.normal(size=scale.shape)) * (window.weight > 0)
         d2 = jnp.asarray(rng.normal(size=shift.shape)) * (window.weight > 0)
         eps = 1e-6
-        fd = (loss(scale + eps * d1, shift + eps * d2) - loss(scale - eps * d1, shift - eps * d2)) / (2 * eps)
+        plus = gn_fn(scale + eps * d1, shift + eps * d2)[0][0]
+        minus = gn_fn(scale - eps * d1, shift - eps * d2)[0][0]
+        fd = (plus - minus) / (2 * eps)
         an = jnp.sum(g_scale * d1) + jnp.sum(g_shift * d2)
         np.testing.assert_allclose(an, fd, rtol=1e-5, atol=1e-9)
         assert abs(float(an)) > 1e-6

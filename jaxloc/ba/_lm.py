@@ -77,7 +77,7 @@ def _print_verbose(**kwargs: Any) -> None:
 
 
 def variable_scale(
-    problem: BAProblem, initial_damping: float, motion_only: bool = False
+    problem: BAProblem, initial_damping: Float[ArrayLike, ""], motion_only: bool = False
 ) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
     """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
 
@@ -219,8 +219,8 @@ def solve_problem(
     *,
     motion_only: bool = False,
     max_steps: int = 10,
-    rtol: float = 1e-4,
-    atol: float = 1e-4,
+    rtol: float = 1e-3,
+    atol: float = 1e-3,
     initial_damping: float = 1e-3,
     norm: Callable[[PyTree], Scalar] = optx.rms_norm,
 ) -> BAResult:
@@ -271,8 +271,8 @@ def solve(
     pose_mask: Bool[ArrayLike, " K"] | None = None,
     free: Bool[ArrayLike, " K"] | None = None,
     max_steps: int = 10,
-    rtol: float = 1e-4,
-    atol: float = 1e-4,
+    rtol: float = 1e-3,
+    atol: float = 1e-3,
     initial_damping: float = 1e-3,
     min_invdepth: float = DEFAULT_MIN_INVDEPTH,
 ) -> BAResult:
@@ -320,8 +320,8 @@ def solve_motion_only(
     pose_mask: Bool[ArrayLike, " K"] | None = None,
     free: Bool[ArrayLike, " K"] | None = None,
     max_steps: int = 10,
-    rtol: float = 1e-4,
-    atol: float = 1e-4,
+    rtol: float = 1e-3,
+    atol: float = 1e-3,
     initial_damping: float = 1e-3,
 ) -> BAResult:
     """Motion-only BA: inverse depths held, only the free poses move (same layout).

@@ -73,11 +73,15 @@ def normal_equations(
     """
     K = free.shape[0]
     N = jac.J_d.shape[1]
+    E = jac.J_d.shape[0]
     J = jnp.concatenate([jac.J_i, jac.J_j], -1)  # (E, N, 2, 12)
     wJ = jac.weight[..., None] * J
-    H_e = jnp.einsum("enci,encj->eij", wJ, J)  # (E, 12, 12)
-    g_e = jnp.einsum("enci,enc->ei", wJ, jac.error)  # (E, 12)
-    B_e = jnp.einsum("enci,enc->eni", wJ, jac.J_d)  # (E, N, 12)
+    # Contractions over pixels as batched (12 × 2N)·(2N × 12) matmuls: much faster on
+    # CPU than the equivalent einsum's layout.
+    wJt = wJ.reshape(E, -1, 12).transpose(0, 2, 1)
+    H_e = jnp.matmul(wJt, J.reshape(E, -1, 12))  # (E, 12, 12)
+    g_e = jnp.matmul(wJt, jac.error.reshape(E, -1, 1))[..., 0]  # (E, 12)
+    B_e = jnp.sum(wJ * jac.J_d[..., None], axis=2)  # (E, N, 12)
     dtype = J.dtype
 
     H = jnp.zeros((K, K, 6, 6), dtype)

@@ -108,6 +108,9 @@ def make_problem(
     - `ii`, `jj`, `is_stereo`, `target`, `weight`: the edges, see :class:`BAProblem`.
       E is static; padded edges carry zero weight.
     - `eta`: (K, H, W) depth damping from the network; None = 0.
+
+    Pixels with a non-finite target or weight get weight 0; negative weights and η
+    are clipped to 0.
     - `n_fixed`: the first `n_fixed` poses are held (gauge), static.
     - `pose_mask`: (K,) False = empty ring-buffer slot: held, and its block regularised.
     - `free`: (K,) optional extra mask, False = held (e.g. tracking one frame against
@@ -135,6 +138,13 @@ def make_problem(
         if arr.shape != want:
             raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     eta = jnp.zeros((K, H, W), dtype) if eta is None else jnp.broadcast_to(jnp.asarray(eta, dtype), (K, H, W))
+    # A non-finite target or weight (a network glitch) drops that pixel instead of
+    # poisoning the whole window: the VO must keep going.
+    ok = jnp.isfinite(target) & jnp.isfinite(weight)
+    ok = ok[..., :1] & ok[..., 1:]
+    weight = jnp.where(ok, jnp.maximum(weight, 0.0), 0.0)
+    target = jnp.where(ok, target, 0.0)
+    eta = jnp.where(jnp.isfinite(eta), jnp.maximum(eta, 0.0), 0.0)
     keep = jnp.arange(K) >= n_fixed
     if pose_mask is not None:
         keep = keep & jnp.asarray(pose_mask, bool)

@@ -231,30 +231,23 @@ def edge_jacobians(
     z_safe = jnp.where(jnp.abs(z) < 1e-6, jnp.where(z < 0, -1e-6, 1e-6), z)
     iz = 1.0 / z_safe
     zero = jnp.zeros_like(z)
-    # ∂π/∂p, (E, N, 2, 3)
-    dpi = jnp.stack(
-        [
-            jnp.stack([cam.fx * iz, zero, -cam.fx * p[..., 0] * iz * iz], -1),
-            jnp.stack([zero, cam.fy * iz, -cam.fy * p[..., 1] * iz * iz], -1),
-        ],
-        -2,
-    )
-    # ∂p/∂η = [ρ I | −[p]×], (E, N, 3, 6)
-    px, py, pz = p[..., 0], p[..., 1], p[..., 2]
-    neg_skew = jnp.stack(
-        [jnp.stack([zero, pz, -py], -1), jnp.stack([-pz, zero, px], -1), jnp.stack([py, -px, zero], -1)], -2
-    )
-    dp = jnp.concatenate([w_rho[..., None, None] * jnp.eye(3, dtype=p.dtype), neg_skew], -1)
-    J_j = jnp.einsum("enab,enbc->enac", dpi, dp)
-    J_i = -jnp.einsum("enac,ecd->enad", J_j, T_j_i.adjoint())
-    J_d = jnp.einsum("enab,eb->ena", dpi, T_j_i.translation())
-    # Chart: d(left perturbation)/dξ, zero for held poses; stereo edges touch no pose.
+    X, Y, d = p[..., 0] * iz, p[..., 1] * iz, w_rho * iz  # normalised coordinates, ρ/Z
+    # ∂π/∂p · [ρ I | −[p]×], written out per pixel (DROID-SLAM's Jj; elementwise is far
+    # faster on CPU than tiny per-pixel matrix products).
+    fx, fy = cam.fx, cam.fy
+    Ju = jnp.stack([fx * d, zero, -fx * X * d, -fx * X * Y, fx * (1.0 + X * X), -fx * Y], -1)
+    Jv = jnp.stack([zero, fy * d, -fy * Y * d, -fy * (1.0 + Y * Y), fy * X * Y, fy * X], -1)
+    J_left = jnp.stack([Ju, Jv], -2)  # (E, N, 2, 6)
+    t = T_j_i.translation()
+    J_d = jnp.stack([fx * iz * (t[:, None, 0] - X * t[:, None, 2]), fy * iz * (t[:, None, 1] - Y * t[:, None, 2])], -1)
+    # Chart (left Jacobian, zero for held poses; stereo edges touch no pose) folded into
+    # one 6×6 per edge and side: J_j = J_left L_j, J_i = −J_left Ad(T_j_i) L_i.
     L = left_jacobian(xi) * problem.free[:, None, None]
-    mono = ~problem.is_stereo
-    L_i = L[problem.ii] * mono[:, None, None]
-    L_j = L[problem.jj] * mono[:, None, None]
-    J_i = jnp.einsum("enac,ecd->enad", J_i, L_i)
-    J_j = jnp.einsum("enac,ecd->enad", J_j, L_j)
+    mono = (~problem.is_stereo)[:, None, None]
+    M_j = L[problem.jj] * mono
+    M_i = -(T_j_i.adjoint() @ L[problem.ii]) * mono
+    J_i = jnp.einsum("enac,ecd->enad", J_left, M_i)
+    J_j = jnp.einsum("enac,ecd->enad", J_left, M_j)
     # Invisible pixels: zero blocks (their 1/z may be huge; keep it out of the sums).
     v = valid[..., None]
     weight = problem.weight.reshape(E, -1, 2) * v
