@@ -17,28 +17,33 @@ from jaxtyping import Array, Float, Int
 __all__ = ["hash2", "value_noise", "fbm", "surface_noise", "pulse", "band", "facade_albedo", "vehicle_albedo", "ground_albedo", "sky_coordinates", "sky_radiance"]
 
 
-def hash2(ix: Int[Array, "*s"], iy: Int[Array, "*s"], seed: Int[Array, "*s"] | int) -> Float[Array, "*s"]:
-    """Uniform [0, 1) hash of integer lattice points (a 32-bit integer mixer)."""
-    u = jnp.uint32
-    h = ix.astype(u) * u(0x8DA6B343) ^ iy.astype(u) * u(0xD8163841) ^ (jnp.asarray(seed).astype(u) * u(0xCB1AB31F))
-    h = (h ^ (h >> 15)) * u(0x2C1B3C6D)
-    h = (h ^ (h >> 12)) * u(0x297A2D39)
-    h = h ^ (h >> 15)
+_A, _B, _C = 0x8DA6B343, 0xD8163841, 0xCB1AB31F
+
+
+def _mix(h):
+    h = (h ^ (h >> 15)) * jnp.uint32(0x2C1B3C6D)
+    h = h ^ (h >> 13)
     return (h >> 8).astype(jnp.float32) * (1.0 / 16777216.0)
+
+
+def hash2(ix: Int[Array, "*s"], iy: Int[Array, "*s"], seed: Int[Array, "*s"] | int) -> Float[Array, "*s"]:
+    """Uniform [0, 1) hash of integer lattice points (a 32-bit multiply-xorshift mixer)."""
+    u = jnp.uint32
+    return _mix(ix.astype(u) * u(_A) + iy.astype(u) * u(_B) + jnp.asarray(seed).astype(u) * u(_C))
 
 
 def value_noise(x: Float[Array, "*s"], y: Float[Array, "*s"], seed) -> Float[Array, "*s"]:
     """Smooth value noise in [0, 1] with unit lattice spacing."""
+    u = jnp.uint32
     fx, fy = jnp.floor(x), jnp.floor(y)
     tx, ty = x - fx, y - fy
-    ix, iy = fx.astype(jnp.int32), fy.astype(jnp.int32)
+    # the 4 corner keys share one linear combination: key(ix+1, iy) = key(ix, iy) + A, ...
+    k = fx.astype(jnp.int32).astype(u) * u(_A) + fy.astype(jnp.int32).astype(u) * u(_B) + jnp.asarray(seed).astype(u) * u(_C)
+    a, b, c, d = _mix(k), _mix(k + u(_A)), _mix(k + u(_B)), _mix(k + u((_A + _B) & 0xFFFFFFFF))
     wx = tx * tx * (3 - 2 * tx)
     wy = ty * ty * (3 - 2 * ty)
-    a = hash2(ix, iy, seed)
-    b = hash2(ix + 1, iy, seed)
-    c = hash2(ix, iy + 1, seed)
-    d = hash2(ix + 1, iy + 1, seed)
-    return (a + (b - a) * wx) + ((c + (d - c) * wx) - (a + (b - a) * wx)) * wy
+    ab = a + (b - a) * wx
+    return ab + ((c + (d - c) * wx) - ab) * wy
 
 
 def fbm(x, y, seed, fp, base_freq: float, octaves: int, gain: float = 0.5) -> Float[Array, "*s"]:
@@ -56,7 +61,7 @@ def fbm(x, y, seed, fp, base_freq: float, octaves: int, gain: float = 0.5) -> Fl
     return total / norm
 
 
-_OCTAVES = (0.06, 0.3, 0.75, 1.9, 4.7, 11.7)  # cycles per metre; the first 4 are "coarse"
+_OCTAVES = (0.3, 0.75, 1.9, 4.7, 11.7)  # cycles per metre; the first 3 are "coarse"
 
 
 def surface_noise(a, b, seed, fp) -> tuple[Float[Array, "*s"], Float[Array, "*s"]]:
@@ -69,11 +74,11 @@ def surface_noise(a, b, seed, fp) -> tuple[Float[Array, "*s"], Float[Array, "*s"
     for o, freq in enumerate(_OCTAVES):
         fade = jnp.clip(1.5 - 2.0 * fp * freq, 0.0, 1.0)
         n = (value_noise(a * freq + 17.3 * o, b * freq - 5.1 * o, seed + 131 * o) - 0.5) * fade
-        if o < 4:
-            coarse = coarse + n * (0.5 ** max(o - 1, 0))
+        if o < 3:
+            coarse = coarse + n * (0.5**o)
         else:
-            fine = fine + n * (0.6 ** (o - 4))
-    return coarse / 2.0, fine / 1.6
+            fine = fine + n * (0.6 ** (o - 3))
+    return coarse / 1.75, fine / 1.6
 
 
 def _pulse_integral(x, period, width):

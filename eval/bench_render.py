@@ -1,0 +1,67 @@
+"""Benchmark of the synthetic-city stereo renderer: compile time and stereo frames/s.
+
+    .venv/bin/python eval/bench_render.py [--height 192 --width 640 --batch 8 --batches 4]
+
+Prints the device, versions, the compile time (first call) separately from the steady
+state, wall-clock frames/s and process CPU-seconds per frame (on a shared machine the
+CPU time is the stable figure: frames/s on N idle cores ≈ N / cpu_s_per_frame when XLA
+keeps the cores busy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxloc import synth
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--height", type=int, default=192)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--batch", type=int, default=8, help="frames per jit call")
+    ap.add_argument("--batches", type=int, default=4, help="timed calls after the compile")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-boxes", type=int, default=64)
+    args = ap.parse_args()
+
+    cfg = synth.SynthConfig(camera=synth.CameraConfig(height=args.height, width=args.width))
+    t0 = time.perf_counter()
+    sd = synth.prepare_drive(cfg, args.batch * (args.batches + 1) * 4, args.seed)
+    t_city = time.perf_counter() - t0
+    h = cfg.camera.mount_height_m
+    boxes = sd.traffic.boxes()
+
+    def call(k):
+        idx = np.arange(k * args.batch, (k + 1) * args.batch) * 4  # every 4th frame: varied views
+        dyn = synth.DynamicBoxes.from_numpy([boxes[i] for i in idx], synth.MAX_VEHICLES)
+        out = synth.render_stereo(sd.scene, sd.rig, jnp.asarray(sd.drive.xy[idx]), jnp.asarray(sd.drive.yaw[idx]), h, dyn, sd.light,
+                                  n_boxes=args.n_boxes)
+        return jax.block_until_ready(out)
+
+    t0 = time.perf_counter()
+    call(0)
+    t_compile = time.perf_counter() - t0
+    w0, c0 = time.perf_counter(), time.process_time()
+    for k in range(1, args.batches + 1):
+        call(k)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    n = args.batch * args.batches
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), {os.cpu_count()} CPU cores, "
+          f"load average {os.getloadavg()[0]:.1f}; jax {jax.__version__}, python {platform.python_version()}")
+    print(f"city + drive + scene upload: {t_city:.2f} s ({len(sd.city.boxes)} boxes, {len(sd.city.edges)} roads)")
+    print(f"resolution {args.height}x{args.width} stereo, batch {args.batch}, n_boxes {args.n_boxes}")
+    print(f"compile (first call): {t_compile:.2f} s")
+    print(f"steady state: {n / wall:.2f} stereo frames/s wall, {1000 * wall / n:.1f} ms/frame; "
+          f"{cpu / n:.3f} CPU-s/frame (≈ {os.cpu_count() / (cpu / n):.1f} frames/s on {os.cpu_count()} idle cores)")
+
+
+if __name__ == "__main__":
+    main()
