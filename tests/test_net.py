@@ -117,33 +117,12 @@ def test_upsample_constant_and_linear_flow(rng):
     np.testing.assert_allclose(up[0, 8:32, 8:40], 8 * np.repeat(np.repeat(lin[0, 1:4, 1:5], 8, 0), 8, 1), rtol=1e-5)
 
 
-def test_gradients_through_update_are_finite_and_nonzero(tiny_model, rng):
-    H, W = 32, 48
-    i1 = jnp.asarray(rng.uniform(size=(1, H, W)).astype(np.float32))
-    i2 = jnp.roll(i1, 3, axis=2)
-
-    def loss(model, inp_scale):
-        fmap = model.encode_features(jnp.concatenate([i1, i2]))
-        net, inp = model.encode_context(i1)
-        pyr = model.corr_pyramid(fmap[:1], fmap[1:])
-        c0 = jn.coords_grid(4, 6)[None]
-        it = jn.run_updates(model, pyr, net, inp * inp_scale, c0, 2, step_fraction=0.7, trace=True)
-        return jnp.sum((it.targets - c0 - jnp.array([3 / 8, 0.0])) ** 2) + jnp.sum(it.confidence) + jnp.sum(it.eta)
-
-    g_model, g_scale = jax.grad(loss, argnums=(0, 1))(tiny_model, 1.0)
-    leaves = jax.tree.leaves(eqx.filter(g_model, eqx.is_array))
-    assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
-    for part in (g_model.update.gru, g_model.update.delta_head, g_model.update.conf_head, g_model.update.agg2, g_model.fnet, g_model.cnet):
-        assert sum(float(jnp.abs(x).sum()) for x in jax.tree.leaves(eqx.filter(part, eqx.is_array))) > 0
-    assert np.isfinite(g_scale) and g_scale != 0
-
-
 def test_weights_roundtrip_and_bad_files(tiny_model, tmp_path, capsys):
     p = tmp_path / "w.eqx"
     jn.save_weights(p, tiny_model, {"steps": 7})
     model, meta = jn.load_weights(p)
     assert meta["steps"] == 7 and model.cfg == TINY
-    img = jnp.linspace(0, 1, 2 * 32 * 48).reshape(2, 32, 48)
+    img = jnp.linspace(0, 1, 3 * 40 * 56).reshape(3, 40, 56)  # the shape test's shape: compiled once
     a = jn.encode(tiny_model, img)
     b = jn.encode(model, img)
     for x, y in zip(a, b):

@@ -45,9 +45,11 @@ def test_block_labels_against_loops(rng):
             assert lab[0, by, bx] == float(v.sum() >= 32 and e[v].mean() < 1.0)
 
 
-def test_few_steps_reduce_the_loss():
+def test_few_steps_reduce_the_loss_with_finite_nonzero_gradients():
+    # weight_decay=0: a parameter moves in the first AdamW steps iff its gradient is non-zero,
+    # so the first step also checks that gradients reach every part through the update.
     cfg = jn.TrainConfig(
-        seed=1, steps=20, batch=2, iters=2, lr=2e-3, warmup=1, net=TINY,
+        seed=1, steps=20, batch=2, iters=2, lr=2e-3, warmup=1, weight_decay=0.0, net=TINY,
         data=jn.DataConfig(height=32, width=64, max_disparity=8.0, max_motion=6.0, max_objects=1),
     )
     print(f"seed={cfg.seed}")
@@ -62,9 +64,20 @@ def test_few_steps_reduce_the_loss():
     np.testing.assert_array_equal(b["image1"], jn.make_batch(cfg, 0)["image1"])  # deterministic
     batch = jn.Batch(**{k: jnp.asarray(v) for k, v in b.items()})
     losses = []
-    for _ in range(12):
+    model0 = model
+    for k in range(12):
         model, opt_state, m = step(model, opt_state, batch)
         losses.append(float(m["loss"]))
-        assert np.isfinite(m["grad_norm"])
+        assert np.isfinite(m["grad_norm"]) and float(m["grad_norm"]) > 0
+        if k == 1:  # the warm-up schedule starts at lr 0: compare after the second step
+            parts = lambda mm: {
+                "gru": mm.update.gru, "delta": mm.update.delta_head, "conf": mm.update.conf_head,
+                "mask": mm.update.mask_head, "motion": mm.update.motion, "fnet": mm.fnet, "cnet": mm.cnet,
+            }
+            for name, (a, b) in {n: (parts(model0)[n], parts(model)[n]) for n in parts(model)}.items():
+                la = jax.tree.leaves(eqx.filter(a, eqx.is_array))
+                lb = jax.tree.leaves(eqx.filter(b, eqx.is_array))
+                assert all(np.isfinite(np.asarray(x)).all() for x in lb), name
+                assert any(not np.array_equal(x, y) for x, y in zip(la, lb)), f"no gradient reached {name}"
     print(losses)
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
