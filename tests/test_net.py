@@ -160,3 +160,14 @@ def test_train_config_errors(tmp_path, capsys):
     cfg.write_text("data: {height: 100}\n")
     assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
     assert "divisible by 8" in capsys.readouterr().err
+
+
+def test_shipped_weights_load_with_metadata():
+    path = jn.default_weights_path()
+    if not path.is_file():
+        pytest.skip(f"no shipped weights at {path}")
+    assert path.stat().st_size <= 20e6
+    model, meta = jn.load_default()
+    assert model.cfg == jn.NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["net"].items()})
+    assert meta["steps"] > 0 and "jaxloc train" in meta["command"] and "seed" in meta
+    assert np.isfinite(meta["metrics"]["eval_flow"]["synth_clear_epe"])
