@@ -37,13 +37,28 @@ def scene_invdepth(T_world_cam: jaxlie.SE3, cam: g.Pinhole, h: int, w: int) -> n
     return np.where(np.isfinite(z), 1.0 / z, 0.0).astype(np.float32)
 
 
-def drive(n: int, fps: float = 16.0, v: float = 8.0) -> list[jaxlie.SE3]:
-    """15 m straight, a right turn of radius 12 m, then straight (T_world_cam per frame)."""
+def _arc_length(t: float, v: float, braking: bool) -> float:
+    if not braking:
+        return v * t
+    # 10 m/s for 1 s, braking at 2 m/s² to 6 m/s (into the turn), then 6 m/s
+    if t < 1.0:
+        return 10.0 * t
+    if t < 3.0:
+        u = t - 1.0
+        return 10.0 + 10.0 * u - u * u
+    return 26.0 + 6.0 * (t - 3.0)
+
+
+def drive(n: int, fps: float = 16.0, v: float = 8.0, braking: bool = False) -> list[jaxlie.SE3]:
+    """15 m straight, a right turn of radius 12 m, then straight (T_world_cam per frame).
+
+    Constant speed `v`, or with `braking` a car that slows from 10 to 6 m/s into the turn.
+    """
     out = []
     r = 12.0
     arc = np.pi / 2 * r
     for k in range(n):
-        s = v * k / fps
+        s = _arc_length(k / fps, v, braking)
         if s < 15:
             psi, x, z = 0.0, 0.0, s
         elif s < 15 + arc:

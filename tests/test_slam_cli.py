@@ -1,0 +1,167 @@
+"""`jaxloc run` end to end on a small synthetic sequence folder (oracle source), the GRP
+against the constant-velocity model at a turn, and the run command's one-line errors.
+
+The folder is written from the analytic world of ``slam_scene`` (images, depth_0/,
+calib, times, poses, route.geojson), at the same resolution and frontend settings as
+``test_slam`` so the compiled scan is shared.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import pytest
+import yaml
+
+from jaxloc import geometry as g
+from jaxloc.cli.main import main
+from jaxloc.data import SequenceWriter, read_tum
+from jaxloc.grp import LocalProjection
+from jaxloc.slam import write_depth
+
+from slam_scene import drive, scene_invdepth, textures
+
+H, W, N, FPS = 64, 192, 60, 16.0
+ORIGIN = (51.7520, -1.2577)
+
+FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3}
+
+
+def _config(tmp: pathlib.Path, name: str, grp: bool, threshold: float = 0.6, **extra) -> pathlib.Path:
+    cfg = {
+        "name": name,
+        "source": "oracle",
+        "height": H,
+        "width": W,
+        "chunk": 20,
+        "frontend": FRONTEND,
+        "grp": {"enabled": grp},
+        "heuristics": {"enabled": False, "fixed_threshold": threshold},
+    }
+    cfg.update(extra)
+    p = tmp / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def _route_geojson(poses, offset_m: float = 1.5) -> dict:
+    """The drive's centreline 1.5 m to the left, vertices at the corners (like a router)."""
+    xz = np.array([[float(T.translation()[0]), float(T.translation()[2])] for T in poses])
+    # straight to the turn, a few vertices along the arc, then straight on past the end
+    r = 12.0 + offset_m
+    arc = [(12.0 - r * np.cos(a), 15.0 + r * np.sin(a)) for a in np.linspace(0, np.pi / 2, 7)]
+    pts = np.array([(-offset_m, 0.0)] + arc + [(xz[-1, 0] + 30.0, 15.0 + r)])
+    ll = LocalProjection(*ORIGIN).to_latlon(pts)  # world (x, z) = (east, north) at the start
+    return {"type": "LineString", "coordinates": [[float(lo), float(la)] for la, lo in ll]}
+
+
+@pytest.fixture(scope="module")
+def seq_dir(tmp_path_factory) -> pathlib.Path:
+    out = tmp_path_factory.mktemp("seq") / "analytic"
+    rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
+    poses = drive(N, FPS, braking=True)
+    left, right = textures(N, H, W)
+    with SequenceWriter(out, rig, meta={"start_latlon": list(ORIGIN)}) as wr:
+        for k, T in enumerate(poses):
+            wr.add(left[k], right[k], k / FPS, np.asarray(T.as_matrix(), np.float64))
+    (out / "depth_0").mkdir()
+    for k, T in enumerate(poses):
+        inv = scene_invdepth(T, rig.cam, H, W)
+        write_depth(out / "depth_0" / f"{k:06d}.png", np.where(inv > 0, 1.0 / np.maximum(inv, 1e-9), 0.0))
+    (out / "route.geojson").write_text(json.dumps(_route_geojson(poses)))
+    return out
+
+
+def test_run_writes_the_contract(seq_dir, tmp_path, capsys):
+    cfg = _config(tmp_path, "MDS", grp=False)
+    out = tmp_path / "out"
+    assert main(["run", str(seq_dir), "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    traj = read_tum(out / "trajectory.tum")
+    assert len(traj.timestamps) == N  # a row per input frame
+    np.testing.assert_allclose(traj.timestamps, np.arange(N) / FPS, atol=1e-6)
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("ate_m", "ate_2d_m", "rpe_m", "frames", "keyframes", "ms_per_frame", "compile_s", "method", "config"):
+        assert key in m, key
+    assert m["frames"] == N and m["method"] == "MDS" and summary["ate_m"] == m["ate_m"]
+    assert m["ate_m"] < 0.01  # exact correspondences
+    assert (out / "trajectory.png").stat().st_size > 1000
+    assert not (out / "trajectory.tum.partial").exists()
+    rows = (out / "frames.csv").read_text().splitlines()
+    assert len(rows) == N + 1 and rows[0].startswith("frame,t,is_keyframe")
+    assert not (out / "trajectory.geojson").exists()  # no route without the GRP
+
+
+def test_grp_beats_constant_velocity_at_the_turn(seq_dir, tmp_path):
+    """With exact correspondences, the route-anticipated keyframe poses at the turn are
+    closer to the truth than the constant-velocity predictions at the same keyframes."""
+    gt = drive(N, FPS, braking=True)
+    res = {}
+    for name, on in (("cv", False), ("grp", True)):
+        cfg = _config(tmp_path, name, grp=on, threshold=1.2)
+        out = tmp_path / name
+        assert main(["run", str(seq_dir), "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+        res[name] = (out, [r.split(",") for r in (out / "frames.csv").read_text().splitlines()[1:]])
+    assert (res["grp"][0] / "trajectory.geojson").exists()
+    geo = json.loads((res["grp"][0] / "trajectory.geojson").read_text())
+    lon, lat = geo["features"][0]["geometry"]["coordinates"][0]
+    assert abs(lat - ORIGIN[0]) < 1e-4 and abs(lon - ORIGIN[1]) < 1e-4  # starts at the start
+
+    # predicted poses are not in frames.csv: re-run the step's anticipation from the outputs
+    from jaxloc import slam
+    from jaxloc.slam._run import open_for_method, resolve_route
+
+    preds = {}
+    for name, on in (("cv", False), ("grp", True)):
+        cfg = slam.load_method_config(_config(tmp_path, name, grp=on, threshold=1.2))
+        seq = open_for_method(seq_dir, cfg)
+        loaded = resolve_route(seq, cfg)
+        r = slam.run_sequence(seq, cfg, loaded.route if loaded else None)
+        preds[name] = r.outputs
+    used = preds["grp"]["used_grp"] & preds["grp"]["is_keyframe"] & preds["cv"]["is_keyframe"]
+    assert used.sum() >= 3, "the GRP should predict at the turn's keyframes"
+
+    def err(o):
+        T = jaxlie.SE3(jnp.asarray(o["T_predicted"][used]))
+        ref = jnp.stack([gt[k].translation() for k in np.flatnonzero(used)])
+        return np.linalg.norm(np.asarray(T.translation() - ref), axis=1)
+
+    e_grp, e_cv = err(preds["grp"]), err(preds["cv"])
+    print("GRP", e_grp.round(3), "CV", e_cv.round(3))
+    assert e_grp.mean() < e_cv.mean()
+
+
+def test_run_errors_are_one_line(seq_dir, tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: X\nfrontend:\n  bufer_size: 3\n")
+    assert main(["run", str(seq_dir), "--config", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"jaxloc: error: {bad}") and "bufer_size" in err[0]
+
+    assert main(["run", str(seq_dir), "--config", str(tmp_path / "missing.yaml")]) == 2
+    assert "config file not found" in capsys.readouterr().err
+
+    empty = tmp_path / "empty_seq"
+    empty.mkdir()
+    assert main(["run", str(empty), "--config", str(_config(tmp_path, "MDS", grp=False))]) == 2
+    assert capsys.readouterr().err.startswith(f"jaxloc: error: {empty}")
+
+    # a GRP config on a sequence without a route: an error, or MDS with --route-fallback
+    no_route = tmp_path / "no_route"
+    no_route.mkdir()
+    for item in seq_dir.iterdir():
+        if item.name != "route.geojson":
+            (no_route / item.name).symlink_to(item)
+    cfg = _config(tmp_path, "GRP", grp=True)
+    assert main(["run", str(no_route), "--config", str(cfg), "--max-frames", "5"]) == 2
+    assert "no route" in capsys.readouterr().err
+
+    far = tmp_path / "far.geojson"
+    far.write_text(json.dumps({"type": "LineString", "coordinates": [[-1.2577, 51.7620], [-1.2577, 51.7700]]}))
+    assert main(["run", str(seq_dir), "--config", str(cfg), "--route", str(far), "--max-frames", "5"]) == 2
+    e = capsys.readouterr().err
+    assert e.startswith(f"jaxloc: error: {far}") and len(e.strip().splitlines()) == 1
