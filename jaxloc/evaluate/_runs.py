@@ -1,0 +1,300 @@
+"""Batch evaluation: sequences × methods × thresholds → run folders and result rows.
+
+Planning (:func:`plan_eval`) checks every input before any work (missing sequence,
+unreadable config, a GRP method on a sequence without a route ...) and groups the runs
+of one sequence that can share a compiled scan into :class:`EvalTask` s (one vmapped
+batch each, :mod:`jaxloc.evaluate._batched`). :func:`execute_task` runs one task and is
+what a Ray worker calls; :func:`run_eval` drives them locally or on a cluster and
+returns the result rows (:data:`jaxloc.evaluate.RESULT_COLUMNS`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import re
+import warnings
+from collections.abc import Callable, Sequence
+
+from jaxloc.config import with_overrides
+from jaxloc.errors import JaxlocError
+
+__all__ = ["MethodSpec", "EvalTask", "ORB_VO", "load_methods", "plan_eval", "execute_task", "run_eval", "run_dir_name"]
+
+ORB_VO = "orb-vo"  # the token that names the sparse baseline in --configs
+_MAX_BATCH = 16
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodSpec:
+    """One method to evaluate: a pipeline config (with its threshold, when fixed) or the
+    ORB-VO baseline (`cfg` is then a :class:`jaxloc.baselines.OrbVoConfig`)."""
+
+    label: str
+    cfg: object
+    config_path: str | None
+    threshold: float | None  # the fixed keyframe threshold (px), None = dynamic / n.a.
+    kind: str  # "pipeline" | "orb"
+    label_has_threshold: bool = False  # the label runs at several thresholds (folder suffix)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalTask:
+    """Runs on one sequence that share one compiled scan (or one ORB-VO run)."""
+
+    seq_path: str
+    seq_name: str
+    methods: tuple[MethodSpec, ...]
+    out_root: str
+    open_options: tuple[tuple[str, object], ...] = ()
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.methods)
+
+
+def run_dir_name(m: MethodSpec) -> str:
+    """Folder of a run inside ``runs/<sequence>/``: the method label, filesystem-safe,
+    with ``_t<threshold>`` for threshold-sweep runs."""
+    slug = re.sub(r"[^A-Za-z0-9+._-]", "_", m.label)
+    return slug if m.threshold is None or not m.label_has_threshold else f"{slug}_t{m.threshold:g}"
+
+
+def _has_fixed_threshold(cfg) -> bool:
+    return not (cfg.heuristics.enabled and cfg.heuristics.use_confidence_threshold)
+
+
+def load_methods(configs: Sequence[str], thresholds: Sequence[float] | None = None, overrides: Sequence[str] = ()) -> list[MethodSpec]:
+    """Method specs from config paths (and :data:`ORB_VO`).
+
+    With `thresholds`, each method with a fixed keyframe threshold (MDS, MDS+GRP) is run
+    once per value (``heuristics.fixed_threshold`` overridden); the heuristic methods,
+    whose threshold is dynamic, run once. `overrides` (``KEY=VALUE``) apply to every
+    pipeline config.
+    """
+    from jaxloc.baselines import OrbVoConfig
+    from jaxloc.slam import load_method_config
+
+    if not configs:
+        raise JaxlocError("--configs", "no method configs given")
+    for t in thresholds or ():
+        if not t > 0:
+            raise JaxlocError("--thresholds", f"thresholds must be positive (px), got {t}")
+    specs: list[MethodSpec] = []
+    for c in configs:
+        if c.lower() in (ORB_VO, "orb_vo"):
+            specs.append(MethodSpec("ORB-VO", OrbVoConfig(), None, None, "orb"))
+            continue
+        if not pathlib.Path(c).is_file():
+            raise JaxlocError(c, "no such method config")
+        cfg = load_method_config(c, overrides)
+        if not _has_fixed_threshold(cfg):
+            specs.append(MethodSpec(cfg.name, cfg, c, None, "pipeline"))
+        elif thresholds:
+            for t in thresholds:
+                tc = with_overrides(cfg, {"heuristics.fixed_threshold": float(t)}, c)
+                specs.append(MethodSpec(cfg.name, tc, c, float(t), "pipeline"))
+        else:
+            specs.append(MethodSpec(cfg.name, cfg, c, float(cfg.heuristics.fixed_threshold), "pipeline"))
+    labels = [(s.label, s.threshold) for s in specs]
+    dup = sorted({f"{a}" for a in labels if labels.count(a) > 1}, key=str)
+    if dup:
+        raise JaxlocError("--configs", f"methods given twice (same name and threshold): {dup}")
+    return specs
+
+
+# run folder: threshold suffix only where a method is run at several thresholds
+def _label_flags(specs: list[MethodSpec]) -> list[MethodSpec]:
+    counts: dict[str, int] = {}
+    for s in specs:
+        counts[s.label] = counts.get(s.label, 0) + 1
+    return [dataclasses.replace(s, label_has_threshold=counts[s.label] > 1) for s in specs]
+
+
+def _group_key(cfg) -> tuple:
+    from jaxloc.evaluate._batched import static_key
+
+    g = cfg.grp
+    route_prep = (g.spacing_m, g.smooth_window_m, g.max_points, g.direction_distance_m, g.max_start_distance_m,
+                  g.swap_check_km, g.polyline_precision)  # fmt: skip
+    return static_key(cfg) + route_prep
+
+
+def _unique_names(paths: Sequence[str]) -> list[str]:
+    names, seen = [], {}
+    for p in paths:
+        base = pathlib.Path(p).resolve().name or "sequence"
+        k = seen.get(base, 0)
+        seen[base] = k + 1
+        names.append(base if k == 0 else f"{base}-{k + 1}")
+    return names
+
+
+def plan_eval(
+    seq_dirs: Sequence[str],
+    methods: Sequence[MethodSpec],
+    out_root: str,
+    *,
+    max_batch: int = _MAX_BATCH,
+    open_options: dict | None = None,
+) -> list[EvalTask]:
+    """Check the inputs and group the runs into tasks (sequence-major order)."""
+    from jaxloc.data import open_sequence
+
+    if not seq_dirs:
+        raise JaxlocError("SEQ_DIR", "no sequences given")
+    if max_batch < 1:
+        raise JaxlocError("--batch", f"must be >= 1, got {max_batch}")
+    methods = _label_flags(list(methods))
+    opts = tuple(sorted((open_options or {}).items()))
+    tasks: list[EvalTask] = []
+    for path, name in zip(seq_dirs, _unique_names(seq_dirs)):
+        if not pathlib.Path(path).exists():
+            raise JaxlocError(path, "no such sequence folder")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            seq = open_sequence(path, **dict(opts))  # native resolution: a cheap format/GT check
+        for m in methods:
+            if m.kind == "pipeline" and m.cfg.grp.enabled and seq.route_path is None:
+                raise JaxlocError(path, f"{m.label} uses the GRP but the sequence has no route file (route.geojson/.gpx/.json)")
+            if m.kind == "pipeline" and m.cfg.source == "oracle" and seq.poses is None:
+                raise JaxlocError(path, f"{m.label}: the oracle source needs ground-truth poses (poses.txt)")
+        groups: dict[tuple, list[MethodSpec]] = {}
+        for m in methods:
+            if m.kind == "orb":
+                tasks.append(EvalTask(str(path), name, (m,), str(out_root), opts))
+            else:
+                groups.setdefault(_group_key(m.cfg), []).append(m)
+        for ms in groups.values():
+            for a in range(0, len(ms), max_batch):
+                tasks.append(EvalTask(str(path), name, tuple(ms[a : a + max_batch]), str(out_root), opts))
+    return tasks
+
+
+def _row(task: EvalTask, m: MethodSpec, metrics: dict, run_dir: pathlib.Path) -> dict:
+    tracked_failed = bool(metrics.get("tracking_failed", False))
+    return {
+        "sequence": task.seq_name,
+        "method": m.label,
+        "threshold": m.threshold,
+        "ate_m": metrics.get("ate_m"),
+        "ate_2d_m": metrics.get("ate_2d_m"),
+        "rpe_m": metrics.get("rpe_m"),
+        "blur_index": None,  # filled by run_eval (one value per sequence)
+        "frames": metrics.get("frames"),
+        "tracked_frames": metrics.get("tracked_frames", metrics.get("frames")),
+        "keyframes": metrics.get("keyframes"),
+        "ms_per_frame": metrics.get("ms_per_frame"),
+        "compile_s": metrics.get("compile_s"),
+        "failures": metrics.get("failures"),
+        "tracking_failed": tracked_failed,
+        "tracked_length_m": metrics.get("tracked_length_m"),
+        "gt_length_m": metrics.get("gt_length_m"),
+        "config": m.config_path,
+        "run_dir": str(run_dir),
+        "sequence_path": task.seq_path,
+        "rain": None,  # filled by run_eval
+    }
+
+
+def execute_task(task: EvalTask, progress: Callable[[int], None] | None = None) -> list[dict]:
+    """Run one task, write its run folders, return one result row per method."""
+    rows = []
+    seq_root = pathlib.Path(task.out_root) / "runs" / task.seq_name
+    opts = dict(task.open_options)
+    if task.methods[0].kind == "orb":
+        from jaxloc.baselines import open_for_orb, run_orb_vo, write_orb_outputs
+
+        m = task.methods[0]
+        seq = open_for_orb(task.seq_path, m.cfg, **opts)
+        loaded = _route_for(seq, None)
+        result = run_orb_vo(seq, m.cfg, progress=progress)
+        d = seq_root / run_dir_name(m)
+        metrics = write_orb_outputs(seq, m.cfg, d, result, loaded)
+        return [_row(task, m, metrics, d)]
+    from jaxloc.evaluate._batched import run_sequence_batched
+    from jaxloc.evaluate._outputs import write_run_outputs
+    from jaxloc.slam._run import open_for_method, resolve_route
+
+    cfgs = [m.cfg for m in task.methods]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        seq = open_for_method(task.seq_path, cfgs[0], **opts)
+    grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
+    loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else _route_for(seq, cfgs[0])
+    route = loaded.route if (loaded is not None and grp_cfg is not None) else None
+    results = run_sequence_batched(seq, cfgs, route, progress=progress)
+    for m, res in zip(task.methods, results):
+        d = seq_root / run_dir_name(m)
+        metrics = write_run_outputs(seq, m.cfg, d, res, loaded, config_path=m.config_path, batch=len(cfgs))
+        rows.append(_row(task, m, metrics, d))
+    return rows
+
+
+def _route_for(seq, cfg):
+    """The sequence's route (for geo-referencing outputs only), or None."""
+    if seq.route_path is None:
+        return None
+    from jaxloc.grp import GrpConfig
+    from jaxloc.slam import MethodConfig
+    from jaxloc.slam._run import resolve_route
+
+    base = cfg if cfg is not None else MethodConfig()
+    probe = dataclasses.replace(base, grp=dataclasses.replace(base.grp if cfg is not None else GrpConfig(), enabled=True))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return resolve_route(seq, probe, fallback=True)
+    except JaxlocError:
+        return None
+
+
+def run_eval(
+    tasks: Sequence[EvalTask],
+    *,
+    ray_address: str | None = None,
+    show_progress: bool = True,
+    on_task_done: Callable[[EvalTask, list[dict]], None] | None = None,
+) -> list[dict]:
+    """Execute the tasks (locally, or spread over a Ray cluster) with a progress bar over
+    the runs; returns all result rows, in task order, with the blur index filled in."""
+    import sys
+
+    from tqdm import tqdm
+
+    from jaxloc.evaluate._blur import sequence_blur_index
+    from jaxloc.evaluate._results import is_rain_sequence
+
+    total = sum(t.n_runs for t in tasks)
+    bar = tqdm(total=total, unit="run", desc="eval", file=sys.stderr, dynamic_ncols=True, disable=not show_progress)
+    results: list[list[dict]] = [None] * len(tasks)  # type: ignore[list-item]
+    if ray_address is not None:
+        from jaxloc.evaluate._ray import ray_map
+
+        for i, rows in ray_map(execute_task, tasks, ray_address):
+            results[i] = rows
+            bar.update(tasks[i].n_runs)
+            if on_task_done is not None:
+                on_task_done(tasks[i], rows)
+    else:
+        for i, task in enumerate(tasks):
+            def progress(done, task=task):
+                bar.set_postfix_str(f"{task.seq_name} {'/'.join(m.label for m in task.methods)[:40]} frame {done}")
+
+            bar.set_postfix_str(f"{task.seq_name} {task.methods[0].label}")
+            rows = execute_task(task, progress=progress if show_progress else None)
+            results[i] = rows
+            bar.update(task.n_runs)
+            if on_task_done is not None:
+                on_task_done(task, rows)
+    bar.close()
+    rows = [r for rs in results for r in rs]
+    blur: dict[str, float] = {}
+    out_root = tasks[0].out_root if tasks else "."
+    for r in rows:
+        p = r["sequence_path"]
+        if p not in blur:
+            blur[p] = sequence_blur_index(p, pathlib.Path(out_root) / "blur")
+        r["blur_index"] = blur[p]
+        r["rain"] = is_rain_sequence(p)
+    return rows
