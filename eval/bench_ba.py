@@ -49,12 +49,13 @@ def _timed(fn, w, repeats: int):
     compile_s = time.perf_counter() - t0
     call = compiled if compiled is not None else fn
     out = jax.block_until_ready(call(w))  # warm-up (and first run)
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = jax.block_until_ready(call(w))
         times.append(time.perf_counter() - t0)
-    return out, compile_s, statistics.median(times)
+        cpu.append(time.process_time() - c0)
+    return out, compile_s, statistics.median(times), statistics.median(cpu)
 
 
 def _scipy_problem(w64: ba.SyntheticWindow, n_fixed: int):
@@ -141,8 +142,9 @@ def main() -> None:
     E = int(w.ii.shape[0])
     print(f"window: {K} keyframes × {H}×{W}, {E} edges, {E * H * W * 2} residuals, {6 * (K - 1) + K * H * W} unknowns")
 
-    res, compile_s, solve_s = _timed(_solver(args.max_steps), w, args.repeats)
-    res2, compile2_s, two_s = _timed(_solver(3), w, args.repeats)  # 3 optimistix steps = 2 LM updates
+    res, compile_s, solve_s, solve_cpu = _timed(_solver(args.max_steps), w, args.repeats)
+    # 3 optimistix steps = 2 LM updates (the first step only evaluates the start).
+    res2, compile2_s, two_s, two_cpu = _timed(_solver(3), w, args.repeats)
 
     with jax.enable_x64(True):
         w64 = ba.synthetic_window(args.seed, args.keyframes, args.height, args.width, dtype=jnp.float64, **kw)
@@ -185,9 +187,12 @@ def main() -> None:
         "residuals": E * H * W * 2,
         "compile_s": round(compile_s, 3),
         "solve_s": round(solve_s, 4),
+        "solve_cpu_s": round(solve_cpu, 4),
+        "load_avg_1min": os.getloadavg()[0],
         "steps": int(res.num_steps),
         "result": str(res.result).split("<")[-1].rstrip(">") or "successful",
         "two_updates_s": round(two_s, 4),
+        "two_updates_cpu_s": round(two_cpu, 4),
         "two_updates_compile_s": round(compile2_s, 3),
         "two_updates_cost": cost_two,
         "scipy_s": round(scipy_s, 3),
@@ -202,8 +207,9 @@ def main() -> None:
         "pose_err_m_deg": ours_err,
         "scipy_pose_err_m_deg": scipy_err,
     }
-    print(f"jaxloc LM: compile {compile_s:.2f} s, solve {solve_s * 1e3:.1f} ms ({out['steps']} steps), "
-          f"2 updates {two_s * 1e3:.1f} ms; cost {initial_cost:.1f} → {cost:.3f} (2 updates: {cost_two:.3f})")  # fmt: skip
+    print(f"jaxloc LM: compile {compile_s:.2f} s, solve {solve_s * 1e3:.1f} ms wall / {solve_cpu * 1e3:.1f} ms CPU "
+          f"({out['steps']} steps), 2 updates {two_s * 1e3:.1f} ms wall / {two_cpu * 1e3:.1f} ms CPU; "
+          f"cost {initial_cost:.1f} → {cost:.3f} (2 updates: {cost_two:.3f}); load avg {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"scipy trf/lsmr: {scipy_s:.2f} s ({sp.nfev} evaluations), cost {scipy_cost:.3f}; "
           f"speedup {out['speedup_vs_scipy']}×, cost rel. diff {out['cost_rel_diff']:+.2e}")  # fmt: skip
     print(json.dumps(out))

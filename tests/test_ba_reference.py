@@ -132,6 +132,7 @@ def test_edge_jacobians_match_jacfwd(problem):
 
 
 _variable_scale = jax.jit(ba.variable_scale)  # μ₀ traced: one compilation
+_cost = jax.jit(ba.cost)
 
 
 @pytest.fixture(scope="module")
@@ -226,8 +227,8 @@ def test_structured_lm_iterates_equal_dense_qr_lm(problem):
         if mu0 == 1e-5:
             assert np.diff(sizes).min() < 0  # ... and shrank (a rejected step)
         # The iterates did move and reduced the cost.
-        c0 = ba.cost(problem, jnp.zeros((K, 6)), jnp.zeros((K, H, W)))
-        c1 = ba.cost(problem, a[0][0][-1] / s_p, a[0][1][-1] / s_d)
+        c0 = _cost(problem, jnp.zeros((K, 6)), jnp.zeros((K, H, W)))
+        c1 = _cost(problem, a[0][0][-1] / s_p, a[0][1][-1] / s_d)
         assert float(c1) < 0.8 * float(c0)
 
 

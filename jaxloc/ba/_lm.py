@@ -77,7 +77,7 @@ def _print_verbose(**kwargs: Any) -> None:
 
 
 def variable_scale(
-    problem: BAProblem, initial_damping: Float[ArrayLike, ""], motion_only: bool = False
+    problem: BAProblem, initial_damping: Float[ArrayLike, ""]
 ) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
     """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
 
@@ -226,7 +226,7 @@ def solve_problem(
 ) -> BAResult:
     """LM-solve a :class:`BAProblem` (see :func:`solve`); jittable, ``throw=False``."""
     K = problem.num_keyframes
-    s_p, s_d, cost0 = variable_scale(problem, initial_damping, motion_only)
+    s_p, s_d, cost0 = variable_scale(problem, initial_damping)
     descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only)
     solver = SchurLevenbergMarquardt(rtol, atol, descent, norm=norm)
     dtype = problem.invdepth.dtype
