@@ -137,6 +137,7 @@ def plan_eval(
     *,
     max_batch: int = _MAX_BATCH,
     open_options: dict | None = None,
+    names: Sequence[str] | None = None,
 ) -> list[EvalTask]:
     """Check the inputs and group the runs into tasks (sequence-major order)."""
     from jaxloc.data import open_sequence
@@ -148,7 +149,8 @@ def plan_eval(
     methods = _label_flags(list(methods))
     opts = tuple(sorted((open_options or {}).items()))
     tasks: list[EvalTask] = []
-    for path, name in zip(seq_dirs, _unique_names(seq_dirs)):
+    names = list(names) if names is not None else _unique_names(seq_dirs)
+    for path, name in zip(seq_dirs, names):
         if not pathlib.Path(path).exists():
             raise JaxlocError(path, "no such sequence folder")
         with warnings.catch_warnings():

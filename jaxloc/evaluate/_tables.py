@@ -61,7 +61,7 @@ def _cell(r) -> str:
         length = r.get("tracked_length_m")
         return "- (%.0f m)" % length if length is not None and math.isfinite(length) else "-"
     v = _num(r.get("ate_m"))
-    return "n/a" if math.isnan(v) else f"{v:.2f}"
+    return _f(v)
 
 
 def _mean(vals) -> float:
@@ -76,8 +76,11 @@ def improvement_percent(ate_base: float, ate_new: float) -> float:
     return 100.0 * (ate_base - ate_new) / ate_base
 
 
-def _f(v: float, fmt: str = "{:.2f}") -> str:
-    return "n/a" if not math.isfinite(v) else fmt.format(v)
+def _f(v: float, fmt: str | None = None) -> str:
+    """Metres with 2 decimals as the paper, 3 below 1 m (oracle-level errors)."""
+    if not math.isfinite(v):
+        return "n/a"
+    return (fmt or ("{:.3f}" if abs(v) < 1 else "{:.2f}")).format(v)
 
 
 def table_one(rows, *, reference_threshold: float = _REF, base: str = "MDS", best: str = "MDS+CGRP+H") -> str:

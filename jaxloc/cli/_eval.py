@@ -1,0 +1,92 @@
+"""``jaxloc eval SEQ_DIR... --configs A.yaml ... [--thresholds ...] --out DIR``: batch
+evaluation (results.csv, table.md in the paper's layouts, plots, GeoJSON)."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import shlex
+import sys
+
+from jaxloc.errors import JaxlocError
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval",
+        help="evaluate methods on sequences: results.csv, table.md (paper layouts), plots",
+        description="Run every method (configs/*.yaml, or orb-vo for the sparse baseline) on every sequence. "
+        "Methods with a fixed keyframe threshold run once per --thresholds value. Writes DIR/results.csv, "
+        "DIR/table.md (Table I and II layouts), DIR/plots/ and DIR/runs/<sequence>/<method>/.",
+    )
+    add_eval_arguments(p)
+
+
+def add_eval_arguments(p) -> None:
+    p.add_argument("seq_dirs", metavar="SEQ_DIR", nargs="*", help="sequence folders")
+    p.add_argument("--configs", nargs="+", default=None, metavar="CONFIG", help="method YAMLs and/or orb-vo")
+    p.add_argument("--thresholds", nargs="+", type=float, default=None, help="fixed keyframe thresholds (px) to ablate")
+    p.add_argument("--suite", default=None, help="a suite YAML (eval/suites/*.yaml): sequences, configs, thresholds")
+    p.add_argument("--cache-dir", default=None, help="where suite sequences are rendered (default $JAXLOC_CACHE or ~/.cache/jaxloc)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a value in every method config")
+    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per sequence")
+    p.add_argument("--batch", type=int, default=16, help="configs per vmapped scan (default 16)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="spread runs over a Ray cluster (auto, host:port, local)")
+    p.add_argument("--no-plots", action="store_true", help="no per-sequence figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, list[str]]:
+    """(sequence paths, names, configs, thresholds, overrides) from the command line and suite."""
+    from jaxloc.evaluate import ensure_suite, load_suite
+    from jaxloc.evaluate._suite import resolve_path
+
+    seqs, names = list(args.seq_dirs), [None] * len(args.seq_dirs)
+    configs, thresholds, overrides = args.configs, args.thresholds, list(args.set)
+    if args.suite:
+        suite, base = load_suite(args.suite)
+        paths = ensure_suite(suite, base, args.cache_dir, source=args.suite, progress=not args.no_progress and sys.stderr.isatty())
+        seqs += [str(p) for p in paths]
+        names += [s.name for s in suite.sequences]
+        if configs is None:
+            configs = [c if c.lower() in ("orb-vo", "orb_vo") else str(resolve_path(c, base)) for c in suite.configs]
+        if thresholds is None and suite.thresholds:
+            thresholds = list(suite.thresholds)
+        overrides = list(suite.set) + overrides  # the command line wins
+    if not seqs:
+        raise JaxlocError("SEQ_DIR", "no sequences given (SEQ_DIR... or --suite)")
+    if not configs:
+        raise JaxlocError("--configs", "no method configs given (--configs or a suite's configs)")
+    from jaxloc.evaluate._runs import _unique_names
+
+    auto = _unique_names(seqs)
+    names = [n if n is not None else a for n, a in zip(names, auto)]
+    if len(set(names)) != len(names):
+        raise JaxlocError("SEQ_DIR", f"sequence names are not unique: {names}")
+    return seqs, names, configs, thresholds, overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    from jaxloc.evaluate import load_methods, plan_eval, plot_sequence, run_eval, tables_markdown, write_results_csv
+    from jaxloc.io import atomic_write_text
+
+    if args.max_frames is not None and args.max_frames < 3:
+        raise JaxlocError("--max-frames", f"must be at least 3, got {args.max_frames}")
+    seqs, names, configs, thresholds, overrides = gather(args)
+    methods = load_methods(configs, thresholds, overrides)
+    out = pathlib.Path(args.out)
+    opts = {"max_frames": args.max_frames} if args.max_frames else {}
+    tasks = plan_eval(seqs, methods, str(out), max_batch=args.batch, open_options=opts, names=names)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_eval(tasks, ray_address=args.ray, show_progress=not args.no_progress)
+    write_results_csv(out / "results.csv", rows)
+    command = "jaxloc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("jaxloc") else None
+    table = tables_markdown(rows, command=command)
+    atomic_write_text(out / "table.md", table)
+    if not args.no_plots:
+        for path, name in zip(seqs, names):
+            plot_sequence(name, path, [r for r in rows if r["sequence"] == name], out / "plots")
+    print(table)
+    print(f"wrote {out / 'results.csv'}, {out / 'table.md'}" + ("" if args.no_plots else f", {out / 'plots'}"), file=sys.stderr)
+    return 0

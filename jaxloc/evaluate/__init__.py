@@ -1,0 +1,55 @@
+"""Batch evaluation, tables in the paper's layouts, plots, benchmark suites, parameter
+sweeps (vmapped over configs) and Ray distribution.
+
+    methods = load_methods(["configs/mds.yaml", "configs/mds_cgrp_h.yaml", "orb-vo"], thresholds=[1.2, 2.4])
+    tasks = plan_eval(["seqs/rain1"], methods, "out")     # checks inputs, groups vmapped batches
+    rows = run_eval(tasks)                                # run folders + result rows
+    write_results_csv("out/results.csv", rows); print(tables_markdown(rows))
+"""
+
+from jaxloc.evaluate._batched import (
+    run_frames_batched as run_frames_batched,
+    run_sequence_batched as run_sequence_batched,
+    stack_params as stack_params,
+    static_key as static_key,
+)
+from jaxloc.evaluate._blur import sequence_blur_index as sequence_blur_index
+from jaxloc.evaluate._outputs import trajectory_metrics as trajectory_metrics, write_run_outputs as write_run_outputs
+from jaxloc.evaluate._plots import plot_sequence as plot_sequence
+from jaxloc.evaluate._ray import ray_available as ray_available, ray_map as ray_map
+from jaxloc.evaluate._results import (
+    RESULT_COLUMNS as RESULT_COLUMNS,
+    is_rain_sequence as is_rain_sequence,
+    read_results_csv as read_results_csv,
+    write_results_csv as write_results_csv,
+)
+from jaxloc.evaluate._runs import (
+    ORB_VO as ORB_VO,
+    EvalTask as EvalTask,
+    MethodSpec as MethodSpec,
+    execute_task as execute_task,
+    load_methods as load_methods,
+    plan_eval as plan_eval,
+    run_eval as run_eval,
+)
+from jaxloc.evaluate._suite import (
+    Suite as Suite,
+    SuiteSequence as SuiteSequence,
+    default_cache_dir as default_cache_dir,
+    ensure_suite as ensure_suite,
+    load_suite as load_suite,
+)
+from jaxloc.evaluate._sweep import (
+    SWEEP_KEYS as SWEEP_KEYS,
+    GridPoint as GridPoint,
+    grid_configs as grid_configs,
+    parse_grid as parse_grid,
+    run_sweep as run_sweep,
+    write_sweep_outputs as write_sweep_outputs,
+)
+from jaxloc.evaluate._tables import (
+    improvement_percent as improvement_percent,
+    table_one as table_one,
+    table_two as table_two,
+    tables_markdown as tables_markdown,
+)

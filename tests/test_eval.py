@@ -1,0 +1,204 @@
+"""jaxloc eval: batched runs equal separate runs, results.csv vs an independent ATE,
+tables in the paper's layouts, plots, GeoJSON, suites and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import jaxlie
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxloc.cli.main import main
+from jaxloc.data import read_kitti_poses, read_tum
+from jaxloc.evaluate import read_results_csv, table_one, table_two, write_results_csv
+
+from eval_scene import H, W, N, write_scene
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MDS, CGRP = str(ROOT / "configs/mds.yaml"), str(ROOT / "configs/mds_cgrp_h.yaml")
+# 1/8 of 64×192: flows are ~0.1–0.8 px, so the thresholds are scaled as in test_slam
+SETS = ["source=oracle", f"height={H}", f"width={W}", "chunk=20", "frontend.buffer_size=5", "frontend.cull_threshold=0.3",
+        "heuristics.threshold_low=0.4", "heuristics.threshold_high=0.6", "heuristics.fixed_threshold=0.6"]  # fmt: skip
+
+
+def overrides(sets=SETS):
+    return [a for s in sets for a in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return write_scene(tmp_path_factory.mktemp("evalseq") / "turn_rain")
+
+
+@pytest.fixture(scope="module")
+def evaluated(scene, tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    code = main(["eval", str(scene), "--configs", MDS, CGRP, "--thresholds", "0.4", "0.6", "--out", str(out), "--no-progress", *overrides()])
+    assert code == 0
+    return out
+
+
+def umeyama_sim3_ate(gt: np.ndarray, est: np.ndarray) -> float:
+    """Independent closed-form Sim3 alignment (Umeyama 1991) and RMSE, float64."""
+    mg, me = gt.mean(0), est.mean(0)
+    G, E = gt - mg, est - me
+    U, D, Vt = np.linalg.svd(G.T @ E / len(gt))
+    S = np.eye(3)
+    S[2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    R = U @ S @ Vt
+    s = np.trace(np.diag(D) @ S) / (E**2).sum(1).mean()
+    t = mg - s * R @ me
+    return float(np.sqrt((((s * (R @ est.T)).T + t - gt) ** 2).sum(1).mean()))
+
+
+def test_results_csv_and_ate_against_independent_reference(scene, evaluated):
+    rows = read_results_csv(evaluated / "results.csv")
+    got = {(r["method"], r["threshold"]) for r in rows}
+    assert got == {("MDS", 0.4), ("MDS", 0.6), ("MDS+CGRP+H", None)}
+    gt = np.asarray(read_kitti_poses(scene / "poses.txt").positions)
+    for r in rows:
+        est = read_tum(pathlib.Path(r["run_dir"]) / "trajectory.tum")
+        assert len(est.timestamps) == N == r["frames"]
+        ref = umeyama_sim3_ate(gt, np.asarray(est.positions))
+        print(r["method"], r["threshold"], r["ate_m"], ref, r["keyframes"])
+        assert r["ate_m"] == pytest.approx(ref, rel=1e-4, abs=1e-6)
+        length = np.linalg.norm(np.diff(gt, axis=0), axis=1).sum()
+        assert r["ate_m"] < 0.005 * length  # oracle correspondences: near-exact
+        assert r["rain"] is True and math.isfinite(r["blur_index"]) and 0 <= r["blur_index"] <= 1
+        assert r["keyframes"] >= 3 and r["failures"] == 0
+    kf = {r["threshold"]: r["keyframes"] for r in rows if r["method"] == "MDS"}
+    assert kf[0.4] > kf[0.6]  # a lower threshold makes more keyframes
+
+
+def test_batched_runs_equal_separate_runs(scene, evaluated):
+    from jaxloc import slam
+    from jaxloc.slam._run import open_for_method, resolve_route
+
+    rows = read_results_csv(evaluated / "results.csv")
+    cfgs = {
+        ("MDS", 0.4): slam.load_method_config(MDS, SETS + ["heuristics.fixed_threshold=0.4"]),
+        ("MDS+CGRP+H", None): slam.load_method_config(CGRP, SETS),
+    }
+    seq = open_for_method(scene, cfgs[("MDS+CGRP+H", None)])
+    loaded = resolve_route(seq, cfgs[("MDS+CGRP+H", None)])
+    for key, cfg in cfgs.items():
+        sep = slam.run_sequence(seq, cfg, loaded.route)  # not vmapped; same route for both: one compile
+        row = next(r for r in rows if (r["method"], r["threshold"]) == key)
+        est = read_tum(pathlib.Path(row["run_dir"]) / "trajectory.tum")
+        p_sep = np.asarray(jaxlie.SE3(jnp.asarray(sep.outputs["T_world_cam"])).translation())
+        np.testing.assert_allclose(np.asarray(est.positions), p_sep, atol=2e-5)
+        frames = np.genfromtxt(pathlib.Path(row["run_dir"]) / "frames.csv", delimiter=",", names=True)
+        np.testing.assert_array_equal(frames["is_keyframe"].astype(bool), sep.outputs["is_keyframe"])
+        np.testing.assert_allclose(frames["threshold"], sep.outputs["threshold"], rtol=1e-5)
+
+
+def test_tables_plots_and_geojson(scene, evaluated):
+    md = (evaluated / "table.md").read_text()
+    assert "Table I" in md and "Table II" in md and "avg. rain" in md
+    rows = read_results_csv(evaluated / "results.csv")
+    mds = next(r for r in rows if r["method"] == "MDS" and r["threshold"] == 0.6)  # nearest to 2.4
+    best = next(r for r in rows if r["method"] == "MDS+CGRP+H")
+    imp = 100 * (mds["ate_m"] - best["ate_m"]) / mds["ate_m"]
+    assert f"| {imp:.1f} |" in md
+    for name in ("turn_rain_trajectories.png", "turn_rain_timeline.png"):
+        assert (evaluated / "plots" / name).stat().st_size > 10_000
+    gj = json.loads((pathlib.Path(best["run_dir"]) / "trajectory.geojson").read_text())
+    lonlat = np.array(gj["features"][0]["geometry"]["coordinates"])
+    assert lonlat.shape == (N, 2)
+    np.testing.assert_allclose(lonlat[0], [103.8198, 1.3521], atol=2e-5)  # starts at meta start_latlon
+
+
+def _row(seq, method, ate, blur, rain, thr=None, failed=False, length=None):
+    return {"sequence": seq, "method": method, "threshold": thr, "ate_m": ate, "blur_index": blur, "rain": rain,
+            "tracking_failed": failed, "tracked_length_m": length}  # fmt: skip
+
+
+def test_table_layouts_from_rows(tmp_path):
+    rows = [
+        _row("b", "MDS", 4.0, 0.5, True, 2.4), _row("b", "MDS", 5.0, 0.5, True, 1.2), _row("b", "MDS+CGRP+H", 1.0, 0.5, True),
+        _row("a", "MDS", 2.0, 0.2, True, 2.4), _row("a", "MDS", 3.0, 0.2, True, 1.2), _row("a", "MDS+CGRP+H", 1.5, 0.2, True),
+        _row("c", "MDS", 1.0, 0.1, False, 2.4), _row("c", "MDS+CGRP+H", 0.5, 0.1, False),
+        _row("a", "ORB-VO", 9.0, 0.2, True, failed=True, length=123.4),
+    ]  # fmt: skip
+    write_results_csv(tmp_path / "r.csv", rows)
+    back = read_results_csv(tmp_path / "r.csv")
+    t1 = table_one(back)
+    lines = t1.splitlines()
+    assert lines[0] == "| Method | c | a | b | avg. rain | avg. clear |"  # sorted by blur index
+    assert "| ORB-VO |  | - (123 m) |" in t1
+    # rain average: MDS (2+4)/2 = 3, CGRP (1.5+1)/2 = 1.25 → 58.3 %; clear: 50 %
+    assert lines[-1] == "| improvement MDS+CGRP+H vs MDS (%) | 50.0 | 25.0 | 75.0 | 58.3 | 50.0 |"
+    t2 = table_two(back).splitlines()
+    assert t2[0] == "| Sequence | Blur index | MDS 1.2 | MDS 2.4 | MDS+CGRP+H |"
+    assert t2[-1] == "| average | 0.267 | 4.00 | 2.33 | 1.00 |"
+
+
+def _err(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jaxloc: error: "), err
+    return err[0]
+
+
+def test_eval_errors_are_one_line(scene, tmp_path, capsys):
+    assert main(["eval", str(tmp_path / "nope"), "--configs", MDS, "--out", str(tmp_path / "o")]) == 2
+    assert "no such sequence folder" in _err(capsys)
+    assert main(["eval", str(scene), "--configs", str(tmp_path / "x.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "no such method config" in _err(capsys)
+    bare = tmp_path / "bare"
+    write_scene(bare)
+    (bare / "route.geojson").unlink()
+    assert main(["eval", str(bare), "--configs", CGRP, "--out", str(tmp_path / "o"), *overrides()]) == 2
+    assert "no route file" in _err(capsys)
+    assert main(["eval", str(scene), "--configs", MDS, "--thresholds", "-1", "--out", str(tmp_path / "o")]) == 2
+    assert "--thresholds" in _err(capsys)
+    bad = tmp_path / "suite.yaml"
+    bad.write_text("name: s\nsequences:\n  - {name: a, presett: clear}\n")
+    assert main(["eval", "--suite", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "presett" in _err(capsys)
+    bad.write_text("name: s\nsequences:\n  - {name: a, path: x, preset: clear, frames: 5}\n")
+    assert main(["eval", "--suite", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "exactly one of path or preset" in _err(capsys)
+    assert main(["eval", "--suite", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "no such suite file" in _err(capsys)
+    assert not (tmp_path / "o" / "results.csv").exists()
+
+
+def test_suite_renders_once_and_caches(tmp_path, monkeypatch):
+    from jaxloc.evaluate import _suite
+    from jaxloc.evaluate import load_suite, ensure_suite
+
+    calls = []
+
+    def fake_render(out, cfg, preset, n, seed, route_variant="main", progress=False):
+        calls.append((preset, n, seed, route_variant, cfg.camera.height, cfg.traffic.lead_vehicle_prob))
+        pathlib.Path(out).mkdir(parents=True)
+        (pathlib.Path(out) / "meta.json").write_text("{}")
+
+    import jaxloc.synth
+
+    monkeypatch.setattr(jaxloc.synth, "write_synth_sequence", fake_render)
+    f = tmp_path / "s.yaml"
+    f.write_text("name: s\nconfigs: [orb-vo]\nsequences:\n"
+                 "  - {name: rain, preset: heavy_rain, frames: 600, seed: 4, height: 96, set: [traffic.lead_vehicle_prob=1.0]}\n"
+                 "  - {name: real, path: " + str(tmp_path) + "}\n")  # fmt: skip
+    suite, base = load_suite(f)
+    p1 = ensure_suite(suite, base, tmp_path / "cache")
+    p2 = ensure_suite(suite, base, tmp_path / "cache")
+    assert p1 == p2 and calls == [("heavy_rain", 600, 4, "main", 96, 1.0)]
+    assert (p1[0] / ".complete").is_file() and p1[1] == tmp_path
+    assert _suite._spec_hash(suite.sequences[0]) in p1[0].name
+
+
+def test_shipped_suite_is_valid():
+    from jaxloc.evaluate import load_suite
+
+    suite, base = load_suite(ROOT / "eval/suites/synthetic_rain.yaml")
+    assert len(suite.sequences) == 5
+    assert all(600 <= s.frames <= 1500 for s in suite.sequences)
+    assert {s.preset for s in suite.sequences} >= {"clear", "heavy_rain", "night_rain"}
+    assert any(s.route_variant == "alt" for s in suite.sequences)
+    assert len({s.seed for s in suite.sequences}) >= 2
