@@ -55,7 +55,7 @@ def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
             return tuple(_coerce(v, args[0], f"{where}[{i}]", source) for i, v in enumerate(value))
         if len(args) != len(value):
             raise JaxlocError(source, f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]", source) for i, (v, a) in enumerate(zip(args, value)))
+        return tuple(_coerce(v, a, f"{where}[{i}]", source) for i, (a, v) in enumerate(zip(args, value)))
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
