@@ -1,0 +1,209 @@
+"""Benchmark: the scanned VO pipeline (issues 6 and 7).
+
+1. **Speed** — ms/frame and frames/s of one method at a working resolution (default
+   192×640), compile time separate, for the learned source (or `--source oracle`), on a
+   synthetic sequence streamed from disk in chunks exactly as `jaxloc run` does.
+2. **GRP+H overhead** — the same frames through MDS and MDS+CGRP+H in one run; the
+   difference per frame in ms and in % of the MDS step.
+3. **Profile** — time of the step's parts, each compiled on its own at the same shapes:
+   encoder (features + context of a stereo pair), correlation pyramid (one edge),
+   update (one iteration, one edge), motion-only BA (tracking), windowed BA (K
+   keyframes, 2 LM updates), bookkeeping (the rest of a frame, by difference).
+4. **Memory** — peak RSS of a run over `--rss-frames` (default 1000 and 4000) frames of an
+   analytic-world sequence, each in a fresh subprocess; the ratio must be ≤ 1.05 (the
+   state is fixed-size and frames stream: memory is O(1) in sequence length).
+
+    .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
+        [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile]
+
+The last line is one JSON object with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _analytic_sequence(out: pathlib.Path, n: int, h: int, w: int) -> pathlib.Path:
+    """A drive through the analytic test world (ground + wall), with depth_0/, on disk."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from slam_scene import drive, scene_invdepth  # the same world the tests use
+
+    from jaxloc import geometry as g
+    from jaxloc.data import SequenceWriter
+    from jaxloc.slam import write_depth
+
+    if (out / "times.txt").exists() and len((out / "times.txt").read_text().split()) == n:
+        return out
+    rig = g.StereoRig(g.Pinhole(0.8 * w / 2, 0.8 * w / 2, w / 2 - 0.5, h / 2 - 0.5), 0.24, h, w)
+    rng = np.random.default_rng(0)
+    base_l = rng.uniform(0.1, 0.9, (h, w)).astype(np.float32)
+    base_r = rng.uniform(0.1, 0.9, (h, w)).astype(np.float32)
+    (out / "depth_0").mkdir(parents=True, exist_ok=True)
+    # a loop: the drive of the tests, repeated with its end pose as the next start
+    poses = drive(n, 16.0)
+    with SequenceWriter(out, rig, overwrite=True) as wr:
+        for k, T in enumerate(poses):
+            wr.add(np.roll(base_l, k, 1), np.roll(base_r, k, 1), k / 16.0, np.asarray(T.as_matrix(), np.float64))
+            inv = scene_invdepth(T, rig.cam, h, w)
+            write_depth(out / "depth_0" / f"{k:06d}.png", np.where(inv > 0, 1.0 / np.maximum(inv, 1e-9), 0.0))
+    return out
+
+
+def _rss_child(seq: str, source: str, h: int, w: int) -> None:
+    from jaxloc.slam import MethodConfig, run_sequence
+    from jaxloc.slam._run import open_for_method
+
+    cfg = MethodConfig(source=source, height=h, width=w, chunk=32)
+    seq_ = open_for_method(seq, cfg)
+    r = run_sequence(seq_, cfg)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"frames": len(r.times), "peak_rss_mb": peak_mb, "ms_per_frame": r.ms_per_frame}))
+
+
+def _time(f, *args, repeats=5):
+    import jax
+
+    out = f(*args)
+    jax.block_until_ready(out)
+    t = time.perf_counter()
+    for _ in range(repeats):
+        out = f(*args)
+    jax.block_until_ready(out)
+    return 1000.0 * (time.perf_counter() - t) / repeats
+
+
+def _profile(cfg, seq) -> dict:
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+    import jaxlie
+
+    from jaxloc import ba
+    from jaxloc.geometry import pixel_grid
+    from jaxloc.slam import make_pipeline
+    from jaxloc.slam._source import LearnedSource
+
+    pipe = make_pipeline(cfg, seq.rig)
+    src = pipe.source
+    left, right = (jnp.asarray(x) for x in seq.frame(0))
+    h, w = cfg.height // 8, cfg.width // 8
+    res = {}
+    if isinstance(src, LearnedSource):
+        m = src.model
+        res["encoder_ms"] = _time(eqx.filter_jit(lambda a, b: (m.encode_features(jnp.stack([a, b])), m.encode_context(a[None]))), left, right)
+        f = m.encode_features(jnp.stack([left, right]))
+        res["correlation_ms"] = _time(eqx.filter_jit(lambda a, b: m.corr_pyramid(a[None], b[None])), f[0], f[1])
+        pyr = m.corr_pyramid(f[0][None], f[1][None])
+        net, inp = m.encode_context(left[None])
+        grid = pixel_grid(h, w)
+        res["update_ms"] = _time(eqx.filter_jit(lambda p, n, i, c: m.update_step(p, n, i, grid, c)), pyr, net, inp, grid[None])
+    K = cfg.frontend.buffer_size
+    E = len(pipe.ii)
+    poses = jaxlie.SE3.exp(jnp.zeros((K, 6)).at[:, 2].set(jnp.arange(K) * 0.5))
+    inv = jnp.full((K, h, w), 0.1)
+    tgt = jnp.broadcast_to(pixel_grid(h, w), (E, h, w, 2))
+    wgt = jnp.full((E, h, w, 2), 0.5)
+    solve = eqx.filter_jit(
+        lambda P, d: ba.solve(P, d, pipe.rig.cam, pipe.rig.baseline, pipe.ii, pipe.jj, pipe.is_stereo, tgt, wgt, inv * 0 + 1e-3,
+                              n_fixed=1, max_steps=cfg.frontend.ba_steps + 1).cost  # fmt: skip
+    )
+    res["window_ba_ms"] = _time(solve, poses, inv, repeats=3)
+    P2 = jaxlie.SE3(poses.wxyz_xyz[:2])
+    mo = eqx.filter_jit(
+        lambda P, d: ba.solve_motion_only(P, d, pipe.rig.cam, pipe.rig.baseline, jnp.zeros(1, jnp.int32), jnp.ones(1, jnp.int32),
+                                          jnp.zeros(1, bool), tgt[:1], wgt[:1], free=jnp.array([False, True]),
+                                          max_steps=cfg.frontend.track_ba_steps + 1).cost  # fmt: skip
+    )
+    res["tracking_ba_ms"] = _time(mo, P2, inv[:2])
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--source", choices=["learned", "oracle"], default="learned")
+    ap.add_argument("--height", type=int, default=192)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--frames", type=int, default=96, help="frames timed per method (after the compile chunk)")
+    ap.add_argument("--rss-frames", type=int, nargs=2, default=[1000, 4000])
+    ap.add_argument("--skip-rss", action="store_true")
+    ap.add_argument("--skip-profile", action="store_true")
+    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
+    ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.rss_child:
+        _rss_child(args.rss_child[0], args.rss_child[1], args.height, args.width)
+        return
+
+    import jax
+
+    from jaxloc.slam import load_method_config, run_sequence
+    from jaxloc.slam._run import open_for_method
+
+    cache = pathlib.Path(args.cache)
+    h, w = args.height, args.width
+    seq_dir = _analytic_sequence(cache / f"analytic_{h}x{w}_{args.frames + 32}", args.frames + 32, h, w)
+    report = {"device": jax.devices()[0].device_kind, "platform": platform.platform(), "jax": jax.__version__,
+              "cpu_count": os.cpu_count(), "source": args.source, "resolution": [h, w]}  # fmt: skip
+    times = {}
+    for name in ("mds", "mds_cgrp_h"):
+        cfg = load_method_config(ROOT / "configs" / f"{name}.yaml", [f"source={args.source}", f"height={h}", f"width={w}"])
+        seq = open_for_method(seq_dir, cfg)
+        r = run_sequence(seq, cfg)
+        times[name] = r
+        report[f"{name}_ms_per_frame"] = r.ms_per_frame
+        report[f"{name}_compile_s"] = r.compile_s
+        print(f"{cfg.name:12s} compile {r.compile_s:6.1f} s   {r.ms_per_frame:8.1f} ms/frame   "
+              f"{1000.0 / r.ms_per_frame:6.2f} frames/s   keyframes {int(r.outputs['is_keyframe'].sum())}")  # fmt: skip
+    mds_ms = report["mds_ms_per_frame"]
+    report["frames_per_s"] = 1000.0 / mds_ms
+    # End to end the two methods differ also in how many keyframes they take; the cost of
+    # the GRP+H transitions themselves is timed in the same run by eval/bench_grp.py
+    # (the step evaluates them on every frame, switched by array flags).
+    diff = report["mds_cgrp_h_ms_per_frame"] - mds_ms
+    report["end_to_end_difference_ms"] = diff
+    cmd = [sys.executable, str(ROOT / "eval" / "bench_grp.py"), "--frames", "2000", "--mds-ms", f"{mds_ms:.6f}"]
+    text = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    line = next(ln for ln in text.splitlines() if ln.startswith("GRP+H transitions:"))
+    grp_ms = float(line.split(":")[1].split("ms")[0])
+    report["grp_h_overhead_ms"] = grp_ms
+    report["grp_h_overhead_pct"] = 100.0 * grp_ms / mds_ms
+    print(f"GRP+H transitions {grp_ms:.3f} ms/frame = {report['grp_h_overhead_pct']:.2f} % of the MDS step "
+          f"(end to end, with its own keyframe decisions, MDS+CGRP+H differs by {diff:+.1f} ms/frame)")
+    if not args.skip_profile:
+        cfg = load_method_config(ROOT / "configs" / "mds.yaml", [f"source={args.source}", f"height={h}", f"width={w}"])
+        prof = _profile(cfg, open_for_method(seq_dir, cfg))
+        print("profile (ms, each part compiled alone):")
+        for k, v in prof.items():
+            print(f"  {k:16s} {v:8.2f}")
+        report["profile_ms"] = prof
+    if not args.skip_rss:
+        rss = {}
+        for n in args.rss_frames:
+            d = _analytic_sequence(cache / f"analytic_{h}x{w}_{n}", n, h, w)
+            cmd = [sys.executable, __file__, "--rss-child", str(d), args.source, "--height", str(h), "--width", str(w)]
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
+            rss[n] = json.loads(out)
+            print(f"{n} frames: peak RSS {rss[n]['peak_rss_mb']:.0f} MB, {rss[n]['ms_per_frame']:.1f} ms/frame")
+        a, b = args.rss_frames
+        report["peak_rss_mb"] = {str(k): v["peak_rss_mb"] for k, v in rss.items()}
+        report["rss_ratio"] = rss[b]["peak_rss_mb"] / rss[a]["peak_rss_mb"]
+        print(f"RSS ratio {b}/{a} frames: {report['rss_ratio']:.3f} (must be <= 1.05)")
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()
