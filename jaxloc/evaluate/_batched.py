@@ -23,7 +23,7 @@ import numpy as np
 from jaxloc.errors import JaxlocError
 from jaxloc.grp import Route, empty_route
 from jaxloc.slam import FrameData, MethodConfig, MethodParams, Pipeline, RunResult, State, init_state, make_pipeline, outputs_to_numpy, step
-from jaxloc.slam._driver import _frame_data  # the host-side chunk → FrameData conversion of `jaxloc run`
+from jaxloc.slam import frame_data  # the host-side chunk → FrameData conversion of `jaxloc run`
 
 __all__ = ["static_key", "stack_params", "run_frames_batched", "run_sequence_batched"]
 
@@ -92,7 +92,7 @@ def run_sequence_batched(
     times, outs = [], []
     first_s, later, done = None, [], 0
     for chunk in seq.chunks(cfg.chunk):
-        frames = _frame_data(chunk, t0, seq, cfg, h8, w8)
+        frames = frame_data(chunk, t0, seq, cfg, h8, w8)
         if state is None:
             s0 = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
             state = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), s0)

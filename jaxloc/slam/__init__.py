@@ -26,6 +26,7 @@ from jaxloc.slam._config import (
 from jaxloc.slam._depth import invdepth_at as invdepth_at, read_depth as read_depth, write_depth as write_depth
 from jaxloc.slam._driver import (
     RunResult as RunResult,
+    frame_data as frame_data,
     make_pipeline as make_pipeline,
     make_source as make_source,
     outputs_to_numpy as outputs_to_numpy,

@@ -27,7 +27,7 @@ from jaxloc.slam._depth import sequence_invdepth
 from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, init_state, step
 
-__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy"]
+__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data"]
 
 
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
@@ -80,7 +80,9 @@ class RunResult:
         return 1000.0 * self.run_s / max(len(self.times), 1)
 
 
-def _frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int) -> FrameData:
+def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int) -> FrameData:
+    """A :class:`FrameChunk` of `seq` as the scan's stacked :class:`FrameData` (times
+    relative to `t0`; ground truth for the oracle source read from depth_0/ and poses)."""
     n = len(chunk.times)
     gt_pose = np.zeros((n, 7), np.float32)
     gt_inv = np.zeros((n, h8, w8), np.float32)
@@ -130,7 +132,7 @@ def run_sequence(
     first_s = None
     later: list[float] = []
     for chunk in seq.chunks(cfg.chunk):
-        frames = _frame_data(chunk, t0, seq, cfg, h8, w8)
+        frames = frame_data(chunk, t0, seq, cfg, h8, w8)
         if state is None:
             state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
         tr = time.perf_counter()

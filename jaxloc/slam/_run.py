@@ -29,7 +29,7 @@ from jaxloc.io import atomic_write_text
 from jaxloc.slam._config import MethodConfig
 from jaxloc.slam._driver import RunResult, run_sequence
 
-__all__ = ["open_for_method", "resolve_route", "run_method", "FRAME_COLUMNS"]
+__all__ = ["open_for_method", "resolve_route", "run_method", "write_outputs", "trajectory_metrics", "write_geojson", "FRAME_COLUMNS"]
 
 FRAME_COLUMNS = (
     "frame", "t", "is_keyframe", "confidence", "flow", "threshold", "mode", "used_grp", "replaced",
@@ -125,8 +125,6 @@ def run_method(
 
     Returns the metrics dict (also written to ``metrics.json``).
     """
-    from jaxloc.metrics import ate, rpe
-
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     partial = out / "trajectory.tum.partial"
@@ -141,65 +139,96 @@ def run_method(
 
         result: RunResult = run_sequence(seq, cfg, route, on_chunk=on_chunk, progress=progress, pipe=pipe)
     wall = time.perf_counter() - t_start
-    o = result.outputs
-    poses = result.poses
-    est = Trajectory.from_matrices(result.times, poses)
-    write_tum(out / "trajectory.tum", est)
     partial.unlink(missing_ok=True)
-    o_index = np.arange(len(result.times))
-    atomic_write_text(out / "frames.csv", _frames_csv(o_index, result.times, o))
-    dump_config(cfg, out / "config.yaml")
+    metrics = write_outputs(seq, cfg, out, result, loaded_route, config_path=config_path, wall_s=wall)
+    est = np.asarray(result.poses[:, :3, 3])
+    route_xz = None
+    if loaded_route is not None:
+        r = loaded_route.route
+        route_xz = np.asarray(r.points)[: int(r.count)]
+    title = f"{cfg.name} — {pathlib.Path(seq.path).name}"
+    if "ate_m" in metrics:
+        title += f"  (ATE {metrics['ate_m']:.2f} m)"
+    gt_xyz = None if seq.poses is None else np.asarray(seq.poses[:, :3, 3])
+    _plot(out / "trajectory.png", est, gt_xyz, route_xz, title)
+    return metrics
 
+
+def trajectory_metrics(seq, est: Trajectory) -> dict:
+    """ATE (7-DoF Sim3, and on the ground plane), SE3 ATE and RPE (m) against the
+    sequence's GT; {} without GT, ``ate_error`` when the alignment is degenerate."""
+    from jaxloc.metrics import ate, rpe
+
+    if seq.poses is None or len(est.timestamps) < 3:
+        return {}
+    gt = Trajectory.from_matrices(seq.times, seq.poses)
+    out: dict = {"gt_length_m": float(gt.path_length())}
+    try:
+        out["ate_m"] = ate(gt, est, "sim3").rmse
+        out["ate_2d_m"] = ate(gt, est, "sim3", two_d=True).rmse
+        out["ate_se3_m"] = ate(gt, est, "se3").rmse
+        out["rpe_m"] = rpe(gt, est).rmse
+    except JaxlocError as e:  # degenerate (a vehicle that never moved, too few poses)
+        out["ate_error"] = e.problem
+    return out
+
+
+def write_geojson(path: str | os.PathLike, loaded_route, positions_world: np.ndarray, name: str) -> bool:
+    """Estimate in lon/lat (GeoJSON LineString) via the route's geo-reference; False
+    when there is none."""
+    if loaded_route is None:
+        return False
+    latlon = loaded_route.geo.world_to_latlon(np.asarray(positions_world)[:, [0, 2]])
+    geo = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"name": name, "frames": int(len(latlon))},
+                "geometry": {"type": "LineString", "coordinates": [[float(lo), float(la)] for la, lo in latlon]},
+            }
+        ],
+    }
+    atomic_write_text(path, json.dumps(geo))
+    return True
+
+
+def write_outputs(
+    seq, cfg, out_dir, result: RunResult, loaded_route=None, *, config_path=None, batch: int = 1, wall_s: float | None = None
+) -> dict:
+    """Write a finished pipeline run like ``jaxloc run`` does; returns its metrics dict.
+
+    `batch` is the number of configs that shared the scan (``ms_per_frame`` is the
+    batch's wall time per frame divided by it, i.e. the amortised cost of one run).
+    """
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    o = result.outputs
+    est = Trajectory.from_matrices(result.times, result.poses)
+    write_tum(out / "trajectory.tum", est)
+    atomic_write_text(out / "frames.csv", _frames_csv(np.arange(len(result.times)), result.times, o))
+    dump_config(cfg, out / "config.yaml")
     metrics = {
         "method": cfg.name,
         "sequence": str(seq.path),
-        "config": config_path,
+        "config": None if config_path is None else str(config_path),
         "source": cfg.source,
         "frames": int(len(result.times)),
         "keyframes": int(o["is_keyframe"].sum()),
-        "ms_per_frame": result.ms_per_frame,
+        "ms_per_frame": result.ms_per_frame / max(batch, 1),
         "compile_s": result.compile_s,
-        "wall_s": wall,
+        "batch": int(batch),
+        "wall_s": wall_s,
         "failures": int((~o["ba_ok"]).sum()),
         "bad_frames": int(o["bad_frame"].sum()),
         "replaced": int(o["replaced"].sum()),
         "grp_predictions": int(o["used_grp"].sum()),
         "low_confidence_frames": int((o["mode"] == 1).sum()),
         "mean_confidence": float(np.mean(o["confidence"])),
-        "route": loaded_route.geo.source if loaded_route is not None else None,
+        "route": loaded_route.geo.source if loaded_route is not None and cfg.grp.enabled else None,
         "resolved_config": config_to_dict(cfg),
     }
-    gt_xyz = None
-    if seq.poses is not None and len(result.times) >= 3:
-        gt = Trajectory.from_matrices(seq.times, seq.poses)
-        gt_xyz = np.asarray(gt.positions)
-        try:
-            metrics["ate_m"] = ate(gt, est, "sim3").rmse
-            metrics["ate_2d_m"] = ate(gt, est, "sim3", two_d=True).rmse
-            metrics["ate_se3_m"] = ate(gt, est, "se3").rmse
-            metrics["rpe_m"] = rpe(gt, est).rmse
-            metrics["gt_length_m"] = float(gt.path_length())
-        except JaxlocError as e:  # degenerate (e.g. a vehicle that never moved)
-            metrics["ate_error"] = e.problem
-    route_xz = None
-    if loaded_route is not None:
-        r = loaded_route.route
-        route_xz = np.asarray(r.points)[: int(r.count)]
-        latlon = loaded_route.geo.world_to_latlon(np.asarray(est.positions)[:, [0, 2]])
-        geo = {
-            "type": "FeatureCollection",
-            "features": [
-                {
-                    "type": "Feature",
-                    "properties": {"name": f"{cfg.name} estimate", "frames": metrics["frames"]},
-                    "geometry": {"type": "LineString", "coordinates": [[float(lo), float(la)] for la, lo in latlon]},
-                }
-            ],
-        }
-        atomic_write_text(out / "trajectory.geojson", json.dumps(geo))
-    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    title = f"{cfg.name} — {pathlib.Path(seq.path).name}"
-    if "ate_m" in metrics:
-        title += f"  (ATE {metrics['ate_m']:.2f} m)"
-    _plot(out / "trajectory.png", np.asarray(est.positions), gt_xyz, route_xz, title)
+    metrics.update(trajectory_metrics(seq, est))
+    write_geojson(out / "trajectory.geojson", loaded_route, np.asarray(est.positions), f"{cfg.name} estimate")
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=str) + "\n")
     return metrics
