@@ -23,14 +23,14 @@ import numpy as np
 from jaxloc.errors import JaxlocError
 from jaxloc.grp import Route, empty_route
 from jaxloc.slam import FrameData, MethodConfig, MethodParams, Pipeline, RunResult, State, init_state, make_pipeline, outputs_to_numpy, step
-from jaxloc.slam import frame_data  # the host-side chunk → FrameData conversion of `jaxloc run`
+from jaxloc.slam import frame_data, resolve_driver  # the host-side chunk → FrameData conversion of `jaxloc run`
 
 __all__ = ["static_key", "stack_params", "run_frames_batched", "run_sequence_batched"]
 
 
 def static_key(cfg: MethodConfig) -> tuple:
     """What must be equal for two configs to share one compiled (vmapped) scan."""
-    return (cfg.source, cfg.weights, cfg.height, cfg.width, cfg.chunk, cfg.frontend)
+    return (cfg.source, cfg.weights, cfg.height, cfg.width, cfg.chunk, cfg.driver, cfg.frontend)
 
 
 def stack_params(params: Sequence[MethodParams]) -> MethodParams:
@@ -48,14 +48,31 @@ def _scan_batched(pipe: Pipeline, params: MethodParams, route: Route, state: Sta
     return jax.vmap(one)(params, state)
 
 
-def run_frames_batched(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
+@eqx.filter_jit
+def _step_batched(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData):
+    return jax.vmap(lambda p, s: step(pipe, p, route, s, frame))(params, state)
+
+
+def _loop_batched(pipe, params, route, state, frames):
+    outs = []
+    for k in range(frames.t.shape[0]):
+        state, o = _step_batched(pipe, params, route, state, jax.tree.map(lambda x: x[k], frames))
+        outs.append(o)
+    return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *outs)
+
+
+def run_frames_batched(
+    pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData, driver: str = "auto"
+):
     """The vmapped counterpart of :func:`jaxloc.slam.run_frames`.
 
     `params` and `state` carry a leading batch axis B (see :func:`stack_params`);
     `frames` (leading axis = time), `pipe` and `route` are shared. Returns the batched
-    state and outputs of shape (B, T, ...).
+    state and outputs of shape (B, T, ...). `driver` as in :func:`jaxloc.slam.resolve_driver`.
     """
-    return _scan_batched(pipe, params, route, state, frames)
+    if resolve_driver(driver) == "scan":
+        return _scan_batched(pipe, params, route, state, frames)
+    return _loop_batched(pipe, params, route, state, frames)
 
 
 def run_sequence_batched(
@@ -97,7 +114,7 @@ def run_sequence_batched(
             s0 = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
             state = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), s0)
         tr = time.perf_counter()
-        state, out = _scan_batched(pipe, params, route, state, frames)
+        state, out = run_frames_batched(pipe, params, route, state, frames, cfg.driver)
         o = outputs_to_numpy(out)  # (B, T, ...); blocks until done
         dt = time.perf_counter() - tr
         if first_s is None:

@@ -30,6 +30,7 @@ from jaxloc.slam._driver import (
     make_pipeline as make_pipeline,
     make_source as make_source,
     outputs_to_numpy as outputs_to_numpy,
+    resolve_driver as resolve_driver,
     run_frames as run_frames,
     run_sequence as run_sequence,
 )

@@ -104,7 +104,10 @@ class MethodConfig:
     - `source`: "learned" (the shipped correspondence network, or `weights`) or
       "oracle" (ground-truth flow from a synthetic sequence's depth_0/ and poses.txt).
     - `height`, `width`: working resolution (multiples of 8; frames are resized).
-    - `chunk`: frames per compiled scan call (streaming; memory O(chunk)).
+    - `chunk`: frames read and run per call (streaming; memory O(chunk)).
+    - `driver`: "scan" (one ``lax.scan`` per chunk), "loop" (the jitted step called per
+      frame: XLA:CPU runs convolutions inside while loops far slower) or "auto" (loop on
+      CPU, scan on an accelerator). Same pure step, same fixed-size state.
     """
 
     name: str = "MDS"
@@ -113,6 +116,7 @@ class MethodConfig:
     height: int = 192
     width: int = 640
     chunk: int = 32
+    driver: Literal["auto", "scan", "loop"] = "auto"
     frontend: FrontendConfig = dataclasses.field(default_factory=FrontendConfig)
     grp: GrpConfig = dataclasses.field(default_factory=lambda: GrpConfig(enabled=False))
     heuristics: HeuristicsConfig = dataclasses.field(default_factory=lambda: HeuristicsConfig(enabled=False))

@@ -27,7 +27,7 @@ from jaxloc.slam._depth import sequence_invdepth
 from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, init_state, step
 
-__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data"]
+__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "resolve_driver"]
 
 
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
@@ -51,9 +51,37 @@ def _scan_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State
     return jax.lax.scan(lambda s, f: step(pipe, params, route, s, f), state, frames)
 
 
-def run_frames(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
-    """One compiled scan over stacked frames (leading axis = time). Returns (state, outputs)."""
-    return _scan_chunk(pipe, params, route, state, frames)
+_step_jit = eqx.filter_jit(step)
+
+
+def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
+    outs = []
+    for k in range(frames.t.shape[0]):
+        state, o = _step_jit(pipe, params, route, state, jax.tree.map(lambda x: x[k], frames))
+        outs.append(o)
+    return state, jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
+
+
+def resolve_driver(driver: str) -> str:
+    """"scan" or "loop" for a config's `driver` ("auto": loop on CPU, scan elsewhere).
+
+    Both run the same pure, jitted `step` over the same fixed-size state. "scan" is one
+    compiled ``lax.scan`` per chunk; "loop" calls the compiled step once per frame from
+    the host, because XLA:CPU runs the network's convolutions inside a while loop 10-35x
+    slower than outside one (measured: 8 update iterations 0.19 s vs 6.6 s at 24×80).
+    """
+    if driver == "auto":
+        return "loop" if jax.default_backend() == "cpu" else "scan"
+    if driver not in ("scan", "loop"):
+        raise ValueError(f"driver must be 'auto', 'scan' or 'loop', got {driver!r}")
+    return driver
+
+
+def run_frames(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData, driver: str = "auto"):
+    """Run the step over stacked frames (leading axis = time). Returns (state, stacked outputs)."""
+    if resolve_driver(driver) == "scan":
+        return _scan_chunk(pipe, params, route, state, frames)
+    return _loop_chunk(pipe, params, route, state, frames)
 
 
 def outputs_to_numpy(out: FrameOutput) -> dict[str, np.ndarray]:
@@ -136,7 +164,7 @@ def run_sequence(
         if state is None:
             state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
         tr = time.perf_counter()
-        state, out = _scan_chunk(pipe, params, route, state, frames)
+        state, out = run_frames(pipe, params, route, state, frames, cfg.driver)
         o = outputs_to_numpy(out)  # blocks until the chunk is done
         dt = time.perf_counter() - tr
         if first_s is None:

@@ -276,8 +276,12 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         inv = jnp.where(ok, res.invdepth, inv)
         return (T, inv, edges, rev.target, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf)), None
 
-    init = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0))
-    (T, inv, _, _, ok, code, cost), _ = jax.lax.scan(body, init, None, length=cfg.update_iters)
+    carry = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0))
+    # unrolled, not a lax.scan: XLA:CPU runs convolutions inside a while loop 10-35x
+    # slower than outside one (eval/bench_pipeline.py), and update_iters is small
+    for _ in range(cfg.update_iters):
+        carry, _ = body(carry, None)
+    T, inv, _, _, ok, code, cost = carry
     buf = eqx.tree_at(lambda b: (b.T_world_cam, b.invdepth), buf, (T, inv))
 
     # (a) infeasible turn: replace by the prediction, cull the previous keyframe.
