@@ -156,3 +156,15 @@ def test_padding_frames_do_not_change_the_state(world, oracle_run):
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state2)):
         np.testing.assert_array_equal(a, b)
     assert not np.asarray(o2.is_keyframe).any()
+
+
+def test_scan_driver_equals_host_loop(world, oracle_run):
+    """The one-scan driver (accelerators) and the per-frame host loop (CPU) run the same step."""
+    _, _, frames, pipe = world
+    _, o_loop = oracle_run
+    chunk = jax.tree.map(lambda x: x[:CHUNK], frames)
+    state = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    _, o = slam.run_frames(pipe, CFG.to_params(), grp.empty_route(), state, chunk, driver="scan")
+    o = slam.outputs_to_numpy(o)
+    np.testing.assert_array_equal(o["is_keyframe"], o_loop["is_keyframe"][:CHUNK])
+    np.testing.assert_allclose(o["T_world_cam"], o_loop["T_world_cam"][:CHUNK], atol=1e-4)

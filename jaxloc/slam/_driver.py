@@ -25,7 +25,7 @@ from jaxloc.grp import Route, empty_route
 from jaxloc.slam._config import MethodConfig, MethodParams
 from jaxloc.slam._depth import sequence_invdepth
 from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
-from jaxloc.slam._step import FrameOutput, Pipeline, State, init_state, step
+from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
 __all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "resolve_driver"]
 
@@ -51,13 +51,31 @@ def _scan_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State
     return jax.lax.scan(lambda s, f: step(pipe, params, route, s, f), state, frames)
 
 
-_step_jit = eqx.filter_jit(step)
+_decide = eqx.filter_jit(decide)
+
+
+@eqx.filter_jit
+def _keyframe_half(pipe, params, route, state, frame, d):
+    return finish(state, frame, d, keyframe_branch(pipe, params, route, state, frame, d))
+
+
+@eqx.filter_jit
+def _tracking_half(pipe, params, route, state, frame, d):
+    return finish(state, frame, d, tracking_branch(pipe, params, route, state, frame, d))
+
+
+def _step_host(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData):
+    """`step` with the keyframe branch chosen on the host: XLA:CPU runs a large
+    ``lax.cond`` branch ~17x slower than the same computation compiled on its own."""
+    d = _decide(pipe, params, route, state, frame)
+    half = _keyframe_half if bool(d.is_kf) else _tracking_half
+    return half(pipe, params, route, state, frame, d)
 
 
 def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
     outs = []
     for k in range(frames.t.shape[0]):
-        state, o = _step_jit(pipe, params, route, state, jax.tree.map(lambda x: x[k], frames))
+        state, o = _step_host(pipe, params, route, state, jax.tree.map(lambda x: x[k], frames))
         outs.append(o)
     return state, jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 
@@ -68,7 +86,9 @@ def resolve_driver(driver: str) -> str:
     Both run the same pure, jitted `step` over the same fixed-size state. "scan" is one
     compiled ``lax.scan`` per chunk; "loop" calls the compiled step once per frame from
     the host, because XLA:CPU runs the network's convolutions inside a while loop 10-35x
-    slower than outside one (measured: 8 update iterations 0.19 s vs 6.6 s at 24×80).
+    slower than outside one (measured: 8 update iterations 0.19 s vs 6.6 s at 24×80),
+    and a large ``lax.cond`` branch (the keyframe's window BA) ~17x slower than compiled
+    alone (2.2 s vs 37 s at 192×640): the loop driver picks the branch on the host.
     """
     if driver == "auto":
         return "loop" if jax.default_backend() == "cpu" else "scan"

@@ -42,7 +42,7 @@ from jaxloc.slam._source import CorrespondenceSource, FrameData
 # sliding window those inexact solves compound from keyframe to keyframe.
 _TOL = 1e-8
 
-__all__ = ["State", "FrameOutput", "Pipeline", "init_state", "step"]
+__all__ = ["State", "FrameOutput", "Pipeline", "Decision", "init_state", "step", "decide", "keyframe_branch", "tracking_branch", "finish"]
 
 
 class State(eqx.Module):
@@ -300,10 +300,26 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     return buf, history, T_kf, pred, replaced, cull, ok, code, cost
 
 
-def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData) -> tuple[State, FrameOutput]:
-    """Advance the VO by one frame (pure; see the module docstring)."""
+class Decision(eqx.Module):
+    """The first half of a step: features, tracking and the keyframe decision."""
+
+    feats: PyTree[Array]
+    index: Int[Array, ""]
+    T_pred: jaxlie.SE3
+    bad: Bool[Array, ""]
+    T_track: jaxlie.SE3
+    flow_mag: Float[Array, ""]
+    confidence: Float[Array, ""]
+    track_ok: Bool[Array, ""]
+    track_code: Int[Array, ""]
+    heur_new: heuristics.HeuristicsState
+    dec: heuristics.KeyframeDecision
+    is_kf: Bool[Array, ""]
+
+
+def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData) -> Decision:
+    """Encode, track against the newest keyframe and decide whether this is a keyframe."""
     feats = pipe.source.features(frame)
-    index = state.n_frames
     # constant velocity between frames (the frame rate is constant)
     T_pred = _unit(state.T_world_cam @ (state.T_prev.inverse() @ state.T_world_cam))
     bad = (frame.left.std() < params.frontend.min_image_std) | (frame.right.std() < params.frontend.min_image_std)
@@ -314,23 +330,31 @@ def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, f
     heur_new, dec = heuristics.keyframe_step(params.heuristics, state.heur, confidence, flow_mag, frame.t, speed)
     first = state.n_keyframes == 0
     is_kf = (dec.is_keyframe | first) & ~bad & frame.present
+    return Decision(feats, state.n_frames, T_pred, bad, T_track, flow_mag, confidence, track_ok, track_code, heur_new, dec, is_kf)
 
-    def kf_branch(_):
-        buf, history, T_kf, pred, replaced, cull, ok, code, cost = _keyframe(
-            pipe, params, route, state, frame, feats, T_track, index, dec.culling_enabled
-        )
-        return buf, history, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost
 
-    def track_branch(_):
-        return (state.buf, state.history, T_track, T_pred, jnp.asarray(False), jnp.asarray(False),
-                jnp.asarray(False), track_ok, track_code, jnp.asarray(0.0))  # fmt: skip
-
-    buf, history, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost = jax.lax.cond(
-        is_kf, kf_branch, track_branch, None
+def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
+    """The keyframe half: insert, update ⇄ BA over the window, turn check, culling."""
+    buf, history, T_kf, pred, replaced, cull, ok, code, cost = _keyframe(
+        pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled
     )
-    T_new = _se3_where(bad | ~_finite_se3(T_new), T_pred, T_new)
+    return buf, history, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost
+
+
+def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
+    """The non-keyframe half: the tracked pose, the buffer unchanged."""
+    f = jnp.asarray(False)
+    return (state.buf, state.history, d.T_track, d.T_pred, f, f, f, d.track_ok, d.track_code,
+            jnp.zeros((), d.flow_mag.dtype))  # fmt: skip
+
+
+def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, FrameOutput]:
+    """Assemble the new state and the frame's output from either branch's result."""
+    buf, history, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost = branch
+    bad, is_kf, dec = d.bad, d.is_kf, d.dec
+    T_new = _se3_where(bad | ~_finite_se3(T_new), d.T_pred, T_new)
     T_new = _se3_where(_finite_se3(T_new), T_new, state.T_world_cam)
-    heur = heuristics.mark_keyframe(heur_new, frame.t, is_kf)
+    heur = heuristics.mark_keyframe(d.heur_new, frame.t, is_kf)
     heur = jax.tree.map(lambda a, b: jnp.where(frame.present & ~bad, a, b), heur, state.heur)
 
     new_state = State(
@@ -347,8 +371,8 @@ def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, f
         T_world_cam=T_new.wxyz_xyz,
         T_predicted=T_predicted.wxyz_xyz,
         is_keyframe=is_kf,
-        confidence=confidence,
-        flow=flow_mag,
+        confidence=d.confidence,
+        flow=d.flow_mag,
         threshold=dec.threshold,
         mode=jnp.asarray(dec.mode, jnp.int32),
         used_grp=used_grp & is_kf,
@@ -363,3 +387,20 @@ def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, f
         present=frame.present,
     )
     return new_state, out
+
+
+def step(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData) -> tuple[State, FrameOutput]:
+    """Advance the VO by one frame (pure; see the module docstring).
+
+    ``decide`` → ``lax.cond(is_kf, keyframe_branch, tracking_branch)`` → ``finish``; the
+    CPU driver runs the same three pieces with the branch chosen on the host (see
+    :func:`jaxloc.slam.resolve_driver`).
+    """
+    d = decide(pipe, params, route, state, frame)
+    branch = jax.lax.cond(
+        d.is_kf,
+        lambda _: keyframe_branch(pipe, params, route, state, frame, d),
+        lambda _: tracking_branch(pipe, params, route, state, frame, d),
+        None,
+    )
+    return finish(state, frame, d, branch)
