@@ -54,11 +54,13 @@ def _step_batched(pipe: Pipeline, params: MethodParams, route: Route, state: Sta
 
 
 def _loop_batched(pipe, params, route, state, frames):
+    host = jax.device_get(frames)  # sliced on the host, as jaxloc.slam's CPU driver does
     outs = []
-    for k in range(frames.t.shape[0]):
-        state, o = _step_batched(pipe, params, route, state, jax.tree.map(lambda x: x[k], frames))
+    for k in range(host.t.shape[0]):
+        state, o = _step_batched(pipe, params, route, state, jax.tree.map(lambda x: x[k], host))
         outs.append(o)
-    return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *outs)
+    outs = jax.device_get(outs)
+    return state, jax.tree.map(lambda *xs: np.stack(xs, axis=1), *outs)
 
 
 def run_frames_batched(
