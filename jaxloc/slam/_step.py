@@ -175,25 +175,34 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
     )
 
 
+def _edge_from_identity(pipe: Pipeline, buf: KeyframeBuffer, feats_i, feats_j, stereo: bool):
+    """One edge i → j (or i → right camera of i), `track_iters` source updates from
+    identity flow. Returns ``(grid (1, h, w, 2), first revision, last revision)``."""
+    add = lambda x: x[None]  # noqa: E731
+    edges = pipe.source.init_edges(
+        jax.tree.map(add, feats_i), jax.tree.map(add, feats_j), jnp.full(1, stereo), jnp.zeros(1, jnp.int32)
+    )
+    h, w = buf.invdepth.shape[1:]
+    grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
+    edges, first = pipe.source.update(edges, grid, grid)
+    rev = first
+    for _ in range(pipe.cfg.track_iters - 1):
+        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    return grid, first, rev
+
+
 def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: jaxlie.SE3):
     """Motion filter + tracking of the frame against the newest keyframe."""
     cfg = pipe.cfg
     buf = state.buf
     k = last_slot(buf)
-    kf_feats = _take1(buf.feats, k)
-    add = lambda x: x[None]  # noqa: E731
     one = jnp.zeros(1, jnp.int32)
-    edges = pipe.source.init_edges(jax.tree.map(add, kf_feats), jax.tree.map(add, feats), jnp.zeros(1, bool), one)
-    h, w = buf.invdepth.shape[1:]
-    grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
-    edges, rev = pipe.source.update(edges, grid, grid)
+    grid, first, rev = _edge_from_identity(pipe, buf, _take1(buf.feats, k), feats, stereo=False)
     # mean flow over the pixels the source has a correspondence for (all of them for the
     # learned operator, as DROID's motion filter; the oracle has none on sky/out of view)
-    has = (rev.confidence > 0).astype(grid.dtype)
-    flow_mag = (jnp.linalg.norm(rev.target - grid, axis=-1) * has).sum() / jnp.maximum(has.sum(), 1.0)
-    confidence = rev.confidence.mean()
-    for _ in range(cfg.track_iters - 1):
-        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    has = (first.confidence > 0).astype(grid.dtype)
+    flow_mag = (jnp.linalg.norm(first.target - grid, axis=-1) * has).sum() / jnp.maximum(has.sum(), 1.0)
+    confidence = first.confidence.mean()
     T_kf = _take1(buf.T_world_cam, k)
     poses = jaxlie.SE3(jnp.stack([T_kf.wxyz_xyz, T_pred.wxyz_xyz]))
     inv = jnp.stack([buf.invdepth[k], buf.invdepth[k]])
@@ -219,15 +228,7 @@ def _stereo_invdepth(pipe: Pipeline, params: MethodParams, buf: KeyframeBuffer, 
     disparity that is not positive) take the mean over the confident ones, or the
     previous keyframe's mean (the first keyframe: `initial_invdepth`).
     """
-    add = lambda x: x[None]  # noqa: E731
-    f1 = jax.tree.map(add, feats)
-    zero = jnp.zeros(1, jnp.int32)
-    edges = pipe.source.init_edges(f1, f1, jnp.ones(1, bool), zero)
-    h, w = buf.invdepth.shape[1:]
-    grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
-    edges, rev = pipe.source.update(edges, grid, grid)
-    for _ in range(pipe.cfg.track_iters - 1):
-        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    grid, _, rev = _edge_from_identity(pipe, buf, feats, feats, stereo=True)
     cam = pipe.rig.cam
     disp = grid[0, ..., 0] - rev.target[0, ..., 0]
     rho = disp / (cam.fx * pipe.rig.baseline)
