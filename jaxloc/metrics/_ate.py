@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxloc.data import Trajectory
 from jaxloc.metrics._align import AlignKind, align_trajectory, paired
-from jaxloc.metrics._stats import error_stats
+from jaxloc.metrics._stats import ErrorStats, error_stats
 from jaxloc.metrics._umeyama import Alignment
 
 __all__ = ["AteResult", "ate", "DOWN_AXIS"]
@@ -24,7 +24,7 @@ DOWN_AXIS = 1
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class AteResult:
+class AteResult(ErrorStats):
     """ATE of an estimate against ground truth.
 
     **Fields:**
@@ -44,21 +44,6 @@ class AteResult:
     gt: Trajectory
     est_aligned: Trajectory
     two_d: bool
-    rmse: float
-    mean: float
-    median: float
-    std: float
-    min: float
-    max: float
-    sse: float
-
-    @property
-    def n(self) -> int:
-        return int(self.errors.shape[0])
-
-    def stats(self) -> dict[str, float]:
-        return {k: getattr(self, k) for k in ("rmse", "mean", "median", "std", "min", "max", "sse")}
-
     def as_dict(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
         a = self.alignment

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from jaxloc.data import Trajectory
 from jaxloc.errors import JaxlocError
 from jaxloc.metrics._align import AlignKind, align_trajectory, paired
-from jaxloc.metrics._stats import error_stats
+from jaxloc.metrics._stats import ErrorStats, error_stats
 from jaxloc.metrics._umeyama import Alignment
 
 __all__ = ["RpeResult", "rpe", "pose_pairs"]
@@ -28,7 +28,7 @@ Relation = Literal["trans", "angle_deg", "angle_rad"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class RpeResult:
+class RpeResult(ErrorStats):
     """RPE of an estimate against ground truth.
 
     **Fields:**
@@ -48,21 +48,6 @@ class RpeResult:
     delta: float
     delta_unit: str
     alignment: Alignment
-    rmse: float
-    mean: float
-    median: float
-    std: float
-    min: float
-    max: float
-    sse: float
-
-    @property
-    def n(self) -> int:
-        return int(self.errors.shape[0])
-
-    def stats(self) -> dict[str, float]:
-        return {k: getattr(self, k) for k in ("rmse", "mean", "median", "std", "min", "max", "sse")}
-
     def as_dict(self) -> dict:
         return dict(
             self.stats(),

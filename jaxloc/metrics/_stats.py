@@ -2,9 +2,34 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-__all__ = ["error_stats"]
+__all__ = ["error_stats", "ErrorStats", "STAT_NAMES"]
+
+STAT_NAMES = ("rmse", "mean", "median", "std", "min", "max", "sse")
+
+
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class ErrorStats:
+    """The statistics fields shared by ATE and RPE results (keyword-only, so subclasses
+    keep their own positional fields first); subclasses define ``errors``."""
+
+    rmse: float
+    mean: float
+    median: float
+    std: float
+    min: float
+    max: float
+    sse: float
+
+    @property
+    def n(self) -> int:
+        return int(self.errors.shape[0])
+
+    def stats(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in STAT_NAMES}
 
 
 def error_stats(errors: np.ndarray) -> dict[str, float]:
