@@ -202,3 +202,44 @@ def test_shipped_suite_is_valid():
     assert {s.preset for s in suite.sequences} >= {"clear", "heavy_rain", "night_rain"}
     assert any(s.route_variant == "alt" for s in suite.sequences)
     assert len({s.seed for s in suite.sequences}) >= 2
+
+
+def test_resume_keeps_finished_runs_and_reruns_changed_ones(scene, evaluated, tmp_path, monkeypatch):
+    import shutil
+
+    from jaxloc.evaluate import _runs
+
+    out = tmp_path / "resumed"
+    shutil.copytree(evaluated, out)
+    args = ["eval", str(scene), "--configs", MDS, CGRP, "--thresholds", "0.4", "0.6", "--out", str(out), "--no-progress", "--no-plots"]
+    before = read_results_csv(evaluated / "results.csv")
+    ran = []
+
+    def fake_execute(task, progress):  # records what would run; returns the old rows
+        ran.extend(m.label for m in task.methods)
+        return [dict(next(r for r in before if (r["method"], r["threshold"]) == (m.label, m.threshold))) for m in task.methods]
+
+    monkeypatch.setattr(_runs, "_execute", fake_execute)
+    assert main([*args, "--resume", *overrides()]) == 0
+    assert ran == []  # nothing changed: every run is kept
+    after = read_results_csv(out / "results.csv")
+    key = lambda r: (r["method"], str(r["threshold"]))  # noqa: E731
+    assert sorted(map(key, after)) == sorted(map(key, before))
+    for a in after:
+        b = next(r for r in before if key(r) == key(a))
+        assert a["ate_m"] == b["ate_m"] and a["blur_index"] == pytest.approx(b["blur_index"])
+
+    # an interrupted evaluation: the run that had not finished is the only one redone
+    cgrp = next(r for r in after if r["method"] == "MDS+CGRP+H")
+    assert pathlib.Path(cgrp["run_dir"]).parent.parent.parent == out  # rows point into the resumed folder
+    (pathlib.Path(cgrp["run_dir"]) / "row.json").unlink()
+    assert main([*args, "--resume", *overrides()]) == 0
+    assert ran == ["MDS+CGRP+H"]
+    # a changed config value is a different run: all are redone
+    ran.clear()
+    assert main([*args, "--resume", *overrides(SETS + ["heuristics.max_gap_s=0.3"])]) == 0
+    assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
+    # without --resume everything runs again
+    ran.clear()
+    assert main([*args, *overrides()]) == 0
+    assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]

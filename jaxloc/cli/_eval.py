@@ -33,6 +33,8 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per sequence")
     p.add_argument("--batch", type=int, default=16, help="configs per vmapped scan (default 16)")
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="spread runs over a Ray cluster (auto, host:port, local)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the runs already in --out whose config, weights, sequence and frame limit are unchanged")
     p.add_argument("--no-plots", action="store_true", help="no per-sequence figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -68,7 +70,7 @@ def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, l
 
 
 def run(args: argparse.Namespace) -> int:
-    from jaxloc.evaluate import load_methods, plan_eval, plot_sequence, run_eval, tables_markdown, write_results_csv
+    from jaxloc.evaluate import load_methods, plan_eval, plot_sequence, resume_tasks, run_eval, tables_markdown, write_results_csv
     from jaxloc.io import atomic_write_text
 
     if args.max_frames is not None and args.max_frames < 3:
@@ -79,9 +81,19 @@ def run(args: argparse.Namespace) -> int:
     opts = {"max_frames": args.max_frames} if args.max_frames else {}
     tasks = plan_eval(seqs, methods, str(out), max_batch=args.batch, open_options=opts, names=names)
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_eval(tasks, ray_address=args.ray, show_progress=not args.no_progress)
-    write_results_csv(out / "results.csv", rows)
+    previous: list[dict] = []
+    if args.resume:
+        tasks, previous = resume_tasks(tasks)
+        if previous:
+            print(f"resuming: {len(previous)} finished run(s) kept from {out}", file=sys.stderr)
     command = "jaxloc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("jaxloc") else None
+
+    def flush(_task, rows):  # partial results survive an interrupted evaluation
+        write_results_csv(out / "results.csv", rows)
+        atomic_write_text(out / "table.md", tables_markdown(rows, command=command))
+
+    rows = run_eval(tasks, ray_address=args.ray, show_progress=not args.no_progress, on_task_done=flush, previous=previous)
+    write_results_csv(out / "results.csv", rows)
     table = tables_markdown(rows, command=command)
     atomic_write_text(out / "table.md", table)
     if not args.no_plots:

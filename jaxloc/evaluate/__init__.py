@@ -30,7 +30,9 @@ from jaxloc.evaluate._runs import (
     execute_task as execute_task,
     load_methods as load_methods,
     plan_eval as plan_eval,
+    resume_tasks as resume_tasks,
     run_eval as run_eval,
+    run_fingerprint as run_fingerprint,
 )
 from jaxloc.evaluate._suite import (
     Suite as Suite,

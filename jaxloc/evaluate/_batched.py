@@ -55,28 +55,37 @@ def _decide_batched(pipe: Pipeline, params: MethodParams, route: Route, state: S
 
 
 @eqx.filter_jit
-def _keyframe_batched(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData, d):
-    """Both halves for every member, each member keeping its own decision's result."""
-
-    def one(p, s, dk):
-        kf = finish(s, frame, dk, keyframe_branch(pipe, p, route, s, frame, dk))
-        tr = finish(s, frame, dk, tracking_branch(pipe, p, route, s, frame, dk))
-        return jax.tree.map(lambda a, b: jnp.where(dk.is_kf, a, b), kf, tr)
-
-    return jax.vmap(one)(params, state, d)
-
-
-@eqx.filter_jit
 def _tracking_batched(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData, d):
     return jax.vmap(lambda p, s, dk: finish(s, frame, dk, tracking_branch(pipe, p, route, s, frame, dk)))(params, state, d)
 
 
+@eqx.filter_jit
+def _keyframe_one(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData, d):
+    return finish(state, frame, d, keyframe_branch(pipe, params, route, state, frame, d))
+
+
+@eqx.filter_jit
+def _take(tree, i):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+@eqx.filter_jit
+def _put(tree, i, sub):
+    return jax.tree.map(lambda x, y: x.at[i].set(y), tree, sub)
+
+
 def _step_batched(pipe: Pipeline, params: MethodParams, route: Route, state: State, frame: FrameData):
-    # As jaxloc.slam's CPU driver: decide, then run the keyframe half only when some
-    # member makes a keyframe (under vmap a lax.cond would run both halves every frame).
+    # As jaxloc.slam's CPU driver: decide, then run the keyframe half only for the members
+    # that make a keyframe. Under vmap a lax.cond runs both halves every frame, and a
+    # vmapped keyframe half runs the window of every member whenever one keyframes, which
+    # with B configs is nearly every frame; one member at a time costs only its own.
     d = _decide_batched(pipe, params, route, state, frame)
-    half = _keyframe_batched if bool(np.any(np.asarray(d.is_kf))) else _tracking_batched
-    return half(pipe, params, route, state, frame, d)
+    new_state, out = _tracking_batched(pipe, params, route, state, frame, d)
+    for i in np.flatnonzero(np.asarray(d.is_kf)):
+        i = jnp.asarray(i, jnp.int32)
+        s_kf, o_kf = _keyframe_one(pipe, _take(params, i), route, _take(state, i), frame, _take(d, i))
+        new_state, out = _put((new_state, out), i, (s_kf, o_kf))
+    return new_state, out
 
 
 def _loop_batched(pipe, params, route, state, frames):

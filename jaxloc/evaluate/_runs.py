@@ -19,7 +19,10 @@ from collections.abc import Callable, Sequence
 from jaxloc.config import with_overrides
 from jaxloc.errors import JaxlocError
 
-__all__ = ["MethodSpec", "EvalTask", "ORB_VO", "load_methods", "plan_eval", "execute_task", "run_eval", "run_dir_name"]
+__all__ = [
+    "MethodSpec", "EvalTask", "ORB_VO", "load_methods", "plan_eval", "execute_task", "run_eval", "run_dir_name",
+    "run_fingerprint", "resume_tasks",
+]  # fmt: skip
 
 ORB_VO = "orb-vo"  # the token that names the sparse baseline in --configs
 _MAX_BATCH = 16
@@ -199,8 +202,81 @@ def _row(task: EvalTask, m: MethodSpec, metrics: dict, run_dir: pathlib.Path) ->
     }
 
 
+_ROW_FILE = "row.json"  # a finished run's result row and fingerprint (what --resume reads)
+
+
+def _sha256_file(path: pathlib.Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def run_fingerprint(task: EvalTask, m: MethodSpec) -> str:
+    """What makes a finished run reusable by ``--resume``: the resolved config, the
+    network weights' bytes (learned source), the sequence folder and the open options.
+    Code changes are not covered: resume only across runs of the same jaxloc."""
+    import hashlib
+    import json
+
+    cfg = dataclasses.asdict(m.cfg) if dataclasses.is_dataclass(m.cfg) else repr(m.cfg)
+    weights = None
+    if m.kind == "pipeline" and getattr(m.cfg, "source", None) == "learned":
+        from jaxloc.net import default_weights_path
+
+        w = pathlib.Path(m.cfg.weights) if m.cfg.weights else default_weights_path()
+        weights = _sha256_file(w) if w.is_file() else str(w)
+    key = {"cfg": cfg, "weights": weights, "sequence": str(pathlib.Path(task.seq_path).resolve()),
+           "open": [list(o) for o in task.open_options], "label": m.label, "threshold": m.threshold}  # fmt: skip
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def _write_row_file(task: EvalTask, m: MethodSpec, row: dict) -> None:
+    import json
+
+    from jaxloc.io import atomic_write_text
+
+    atomic_write_text(pathlib.Path(row["run_dir"]) / _ROW_FILE, json.dumps({"fingerprint": run_fingerprint(task, m), "row": row}, default=str))
+
+
+def resume_tasks(tasks: Sequence[EvalTask]) -> tuple[list[EvalTask], list[dict]]:
+    """Split planned tasks into what still has to run and the rows of runs already
+    finished in the output folder with the same fingerprint (:func:`run_fingerprint`).
+    A task keeps only its unfinished methods."""
+    import json
+
+    todo, done = [], []
+    for task in tasks:
+        keep = []
+        for m in task.methods:
+            f = pathlib.Path(task.out_root) / "runs" / task.seq_name / run_dir_name(m) / _ROW_FILE
+            try:
+                saved = json.loads(f.read_text())
+                ok = saved.get("fingerprint") == run_fingerprint(task, m)
+            except (OSError, ValueError, AttributeError):
+                ok = False
+            if ok:
+                done.append({**saved["row"], "run_dir": str(f.parent)})  # where it is now (folders can move)
+            else:
+                keep.append(m)
+        if keep:
+            todo.append(dataclasses.replace(task, methods=tuple(keep)))
+    return todo, done
+
+
 def execute_task(task: EvalTask, progress: Callable[[int], None] | None = None) -> list[dict]:
-    """Run one task, write its run folders, return one result row per method."""
+    """Run one task, write its run folders (each with its ``row.json``), return one
+    result row per method."""
+    rows = _execute(task, progress)
+    for m, r in zip(task.methods, rows):
+        _write_row_file(task, m, r)
+    return rows
+
+
+def _execute(task: EvalTask, progress: Callable[[int], None] | None) -> list[dict]:
     rows = []
     seq_root = pathlib.Path(task.out_root) / "runs" / task.seq_name
     opts = dict(task.open_options)
@@ -257,9 +333,13 @@ def run_eval(
     ray_address: str | None = None,
     show_progress: bool = True,
     on_task_done: Callable[[EvalTask, list[dict]], None] | None = None,
+    previous: Sequence[dict] = (),
 ) -> list[dict]:
     """Execute the tasks (locally, or spread over a Ray cluster) with a progress bar over
-    the runs; returns all result rows, in task order, with the blur index filled in."""
+    the runs; returns all result rows — `previous` (e.g. from :func:`resume_tasks`)
+    first, then the tasks' in task order — with the blur index and rain flag filled in.
+    `on_task_done(task, rows_so_far)` is called after each task (to flush partial
+    results)."""
     import sys
 
     from tqdm import tqdm
@@ -267,36 +347,40 @@ def run_eval(
     from jaxloc.evaluate._blur import sequence_blur_index
     from jaxloc.evaluate._results import is_rain_sequence
 
+    blur: dict[str, float] = {}
+    out_root = tasks[0].out_root if tasks else "."
+
+    def fill(rows):
+        for r in rows:
+            p = r["sequence_path"]
+            if p not in blur:
+                blur[p] = sequence_blur_index(p, pathlib.Path(out_root) / "blur")
+            r["blur_index"] = blur[p]
+            r["rain"] = is_rain_sequence(p)
+        return rows
+
+    prev = fill([dict(r) for r in previous])
     total = sum(t.n_runs for t in tasks)
     bar = tqdm(total=total, unit="run", desc="eval", file=sys.stderr, dynamic_ncols=True, disable=not show_progress)
-    results: list[list[dict]] = [None] * len(tasks)  # type: ignore[list-item]
+    results: list[list[dict]] = [[] for _ in tasks]
+
+    def done(i, rows):
+        results[i] = fill(rows)
+        bar.update(tasks[i].n_runs)
+        if on_task_done is not None:
+            on_task_done(tasks[i], prev + [r for rs in results for r in rs])
+
     if ray_address is not None:
         from jaxloc.evaluate._ray import ray_map
 
         for i, rows in ray_map(execute_task, tasks, ray_address):
-            results[i] = rows
-            bar.update(tasks[i].n_runs)
-            if on_task_done is not None:
-                on_task_done(tasks[i], rows)
+            done(i, rows)
     else:
         for i, task in enumerate(tasks):
-            def progress(done, task=task):
-                bar.set_postfix_str(f"{task.seq_name} {'/'.join(m.label for m in task.methods)[:40]} frame {done}")
+            def progress(n, task=task):
+                bar.set_postfix_str(f"{task.seq_name} {'/'.join(m.label for m in task.methods)[:40]} frame {n}")
 
             bar.set_postfix_str(f"{task.seq_name} {task.methods[0].label}")
-            rows = execute_task(task, progress=progress if show_progress else None)
-            results[i] = rows
-            bar.update(task.n_runs)
-            if on_task_done is not None:
-                on_task_done(task, rows)
+            done(i, execute_task(task, progress=progress if show_progress else None))
     bar.close()
-    rows = [r for rs in results for r in rs]
-    blur: dict[str, float] = {}
-    out_root = tasks[0].out_root if tasks else "."
-    for r in rows:
-        p = r["sequence_path"]
-        if p not in blur:
-            blur[p] = sequence_blur_index(p, pathlib.Path(out_root) / "blur")
-        r["blur_index"] = blur[p]
-        r["rain"] = is_rain_sequence(p)
-    return rows
+    return prev + [r for rs in results for r in rs]
