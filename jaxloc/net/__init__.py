@@ -26,11 +26,13 @@ from jaxloc.net._model import (
 )
 from jaxloc.net._pairs import FlowPair as FlowPair, KINDS as KINDS, PRESETS as PRESETS, corrupt as corrupt, sample_pair as sample_pair
 from jaxloc.net._train import (
+    BALossConfig as BALossConfig,
     DataConfig as DataConfig,
     TrainConfig as TrainConfig,
     make_batch as make_batch,
     make_optimizer as make_optimizer,
     make_train_step as make_train_step,
+    make_windows as make_windows,
     train as train,
     validation_pairs as validation_pairs,
 )

@@ -36,7 +36,10 @@ from jaxloc.net._model import CorrespondenceNet
 from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
 from jaxloc.net._weights import load_weights, save_weights
 
-__all__ = ["DataConfig", "TrainConfig", "make_batch", "make_optimizer", "make_train_step", "train", "validation_pairs"]
+__all__ = [
+    "BALossConfig", "DataConfig", "TrainConfig", "make_batch", "make_windows", "make_optimizer", "make_train_step", "train",
+    "validation_pairs", "validation_windows",
+]  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +101,41 @@ class DataConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class BALossConfig:
+    """DROID-SLAM's losses through bundle adjustment (:mod:`jaxloc.net._ba_loss`), added
+    to the flow loss as ``weight × ba_loss``; 0 = off. Needs ``data.source: bank``.
+
+    - `windows`: windows per step; `frames`: frames per window (stride 1..`max_stride`
+      clip frames); `radius`: temporal edges span at most this many frames.
+    - `iters`: update iterations, each followed by `ba_iters` Gauss–Newton steps.
+    - `loss_weights`: (pose, residual, flow) — DROID's (10, 0.01, 0.05).
+    - Where BA starts: the truth's motion from frame 0 scaled by U(`speed_scale`), plus
+      N(0, `trans_sigma`) m and N(0, `rot_sigma`) rad per axis; inverse depth constant
+      (the median of the window's ground truth).
+    - `val_windows`: held-out windows per preset for validation; the best checkpoint's
+      score adds ``val_pose_weight × val_ba_pose_t`` (m) to the two EPEs (px).
+    """
+
+    weight: float = 0.0
+    windows: int = 1
+    frames: int = 4
+    radius: int = 2
+    max_stride: int = 2
+    iters: int = 3
+    ba_iters: int = 2
+    loss_weights: tuple[float, float, float] = (10.0, 0.01, 0.05)
+    speed_scale: tuple[float, float] = (0.6, 1.4)
+    trans_sigma: float = 0.1
+    rot_sigma: float = 0.01
+    val_windows: int = 8
+    val_pose_weight: float = 10.0
+
+    def __post_init__(self):
+        if self.weight < 0 or self.windows < 1 or self.frames < 2 or self.radius < 1 or self.iters < 1 or self.ba_iters < 1:
+            raise ValueError("ba: weight >= 0, windows >= 1, frames >= 2, radius >= 1, iters >= 1, ba_iters >= 1 required")
+
+
+@dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """`jaxloc train` configuration (``configs/train_*.yaml``)."""
 
@@ -119,6 +157,11 @@ class TrainConfig:
     name: str = "small"
     net: NetConfig = NetConfig()
     data: DataConfig = DataConfig()
+    ba: BALossConfig = BALossConfig()
+
+    def __post_init__(self):
+        if self.ba.weight > 0 and self.data.source != "bank":
+            raise ValueError("ba.weight > 0 needs data.source: bank (windows with ground-truth poses and depth)")
 
 
 def _draw_pair(rng: np.random.Generator, d: DataConfig, kind: str | None = None, preset: str | None = None):
@@ -196,13 +239,39 @@ def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
         pairs += _clip_pairs(cfg, step, n_synth, rng)
     flow = np.stack([p.flow for p in pairs])
     valid = np.stack([p.valid for p in pairs])
-    return {
+    out = {
         "image1": np.stack([p.image1 for p in pairs]),
         "image2": np.stack([p.image2 for p in pairs]),
         "flow": flow,
         "valid": valid,
         "step_fraction": rng.uniform(d.step_fraction_min, 1.0, cfg.batch).astype(np.float32),
         "init_flow8": _warm_start(rng, flow, valid, d.warm_fraction, d.warm_scale),
+    }
+    if cfg.ba.weight > 0:
+        out["windows"] = make_windows(cfg, rng, cfg.ba.windows)
+    return out
+
+
+def make_windows(cfg: TrainConfig, rng: np.random.Generator, n: int, preset: str | None = None, split: str = "train") -> dict[str, np.ndarray]:
+    """`n` BA training windows from the clip bank (fields of :class:`jaxloc.net._ba_loss.Windows`)."""
+    from jaxloc.net._ba_loss import perturb_poses, pool_invdepth
+
+    d, b = cfg.data, cfg.ba
+    w = np.asarray(d.preset_weights, float)
+    bank = _bank(d, split)
+    ws = [bank.window(rng, b.frames, preset or d.presets[int(rng.choice(len(d.presets), p=w / w.sum()))], b.max_stride) for _ in range(n)]
+    pooled = [pool_invdepth(x.invdepth, x.valid, x.static) for x in ws]
+    init = [float(np.median(i[m > 0])) if (m > 0).any() else 0.1 for i, m in pooled]
+    return {
+        "left": np.stack([x.left for x in ws]),
+        "right": np.stack([x.right for x in ws]),
+        "T_gt": np.stack([x.T_world_cam for x in ws]),
+        "T_init": np.stack([perturb_poses(rng, x.T_world_cam, b.trans_sigma, b.rot_sigma, b.speed_scale) for x in ws]),
+        "invdepth8": np.stack([p[0] for p in pooled]),
+        "mask8": np.stack([p[1] for p in pooled]),
+        "intrinsics": np.stack([x.intrinsics for x in ws]),
+        "baseline": np.asarray([x.baseline for x in ws], np.float32),
+        "invdepth_init": np.asarray(init, np.float32),
     }
 
 
@@ -250,11 +319,18 @@ def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
 def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
     """Jitted ``step(model, opt_state, batch) -> (model, opt_state, metrics)``."""
 
+    def loss_fn(model, batch: Batch, windows):
+        loss, metrics = flow_losses(model, batch, cfg.iters, cfg.gamma, cfg.conf_weight)
+        if windows is not None:
+            l_ba, m_ba = _ba_loss(model, cfg.ba, windows)
+            metrics = {**metrics, **m_ba, "flow_loss": loss, "ba_loss": l_ba}
+            loss = loss + cfg.ba.weight * l_ba
+            metrics["loss"] = loss
+        return loss, metrics
+
     @eqx.filter_jit
-    def step(model, opt_state, batch: Batch):
-        (loss, metrics), grads = eqx.filter_value_and_grad(flow_losses, has_aux=True)(
-            model, batch, cfg.iters, cfg.gamma, cfg.conf_weight
-        )
+    def step(model, opt_state, batch: Batch, windows=None):
+        (loss, metrics), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model, batch, windows)
         updates, opt_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
         model = eqx.apply_updates(model, updates)
         metrics["grad_norm"] = optax.tree.norm(grads)
@@ -263,8 +339,22 @@ def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
     return step
 
 
-def _to_batch(b: dict[str, np.ndarray]) -> Batch:
-    return Batch(**{k: jnp.asarray(v) for k, v in b.items()})
+def _ba_loss(model, b: BALossConfig, windows):
+    from jaxloc.net._ba_loss import ba_losses
+
+    return ba_losses(model, windows, n_frames_radius=b.radius, n_iters=b.iters, ba_iters=b.ba_iters, weights=b.loss_weights)
+
+
+def _to_windows(w: dict[str, np.ndarray]):
+    from jaxloc.net._ba_loss import Windows
+
+    return Windows(**{k: jnp.asarray(v) for k, v in w.items()})
+
+
+def _to_batch(b: dict[str, np.ndarray]):
+    """``(Batch, Windows or None)`` of a :func:`make_batch` dict."""
+    windows = _to_windows(b["windows"]) if "windows" in b else None
+    return Batch(**{k: jnp.asarray(v) for k, v in b.items() if k != "windows"}), windows
 
 
 class _Prefetch:
@@ -326,10 +416,26 @@ def _plot(out: pathlib.Path) -> None:
     atomic_write_bytes(out / "loss.png", buf.getvalue())
 
 
-def _validate(model, cfg: TrainConfig, val: dict[str, list]) -> dict[str, float]:
+_ba_val = eqx.filter_jit(lambda model, b, w: _ba_loss(model, b, w)[1])
+
+
+def validation_windows(cfg: TrainConfig, preset: str, seed: int = 10_000):
+    """Held-out BA windows of `preset` (fixed seed, the bank's validation clips), or None."""
+    if cfg.ba.weight <= 0 or cfg.ba.val_windows <= 0:
+        return None
+    rng = np.random.default_rng([seed, PRESETS.index(preset), 7])
+    return _to_windows(make_windows(cfg, rng, cfg.ba.val_windows, preset, split="val"))
+
+
+def _validate(model, cfg: TrainConfig, val: dict[str, list], val_windows: dict | None = None) -> dict[str, float]:
     from jaxloc.net._model import predict_flow
 
     res = {}
+    for preset, win in (val_windows or {}).items():
+        if win is not None:
+            m = _ba_val(model, cfg.ba, win)
+            res[f"val_{preset}_ba_pose_t"] = float(m["ba_pose_t"])
+            res[f"val_{preset}_ba_pose_t0"] = float(m["ba_pose_t0"])
     for preset, pairs in val.items():
         i1 = jnp.asarray(np.stack([p.image1 for p in pairs]))
         i2 = jnp.asarray(np.stack([p.image2 for p in pairs]))
@@ -393,6 +499,7 @@ def train(
     step_fn = make_train_step(cfg, optim)
     vcfg = cfg.data
     val = {p: validation_pairs(vcfg, cfg.val_pairs, p) for p in ("clear", "heavy_rain")}
+    val_windows = {p: validation_windows(cfg, p) for p in ("clear", "heavy_rain")}
     log = open(out / "log.jsonl", "a", encoding="utf-8")
     prefetch = _Prefetch(cfg, start, cfg.steps)
     t_start = time.time()
@@ -405,7 +512,7 @@ def train(
     try:
         while step < cfg.steps:
             s, b = prefetch.get()
-            model, opt_state, m = step_fn(model, opt_state, _to_batch(b))
+            model, opt_state, m = step_fn(model, opt_state, *_to_batch(b))
             step = s + 1
             if step % cfg.log_every == 0 or step == cfg.steps:
                 m = {k: float(v) for k, v in m.items()}
@@ -415,11 +522,13 @@ def train(
                 bar.set_postfix(loss=f"{ema['loss']:.3f}", epe=f"{ema['epe']:.2f}", conf=f"{ema['conf_mean']:.2f}")
             bar.update(step - bar.n)
             if step % cfg.val_every == 0 or step == cfg.steps:
-                v = _validate(model, cfg, val)
+                v = _validate(model, cfg, val, val_windows)
                 v["step"] = step
                 log.write(json.dumps({"kind": "val", **v}) + "\n")
                 log.flush()
                 score = v["val_clear_epe"] + v["val_heavy_rain_epe"]
+                if "val_clear_ba_pose_t" in v:  # BA training: the pose error counts too
+                    score += cfg.ba.val_pose_weight * (v["val_clear_ba_pose_t"] + v["val_heavy_rain_ba_pose_t"]) / 2
                 if score < best["val_epe"]:
                     best = {"val_epe": score, "step": step, **v}
                     save_weights(

@@ -29,7 +29,7 @@ from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_bytes
 from jaxloc.synth._sampler import Clip, ClipSampler, SamplerConfig, gt_flow
 
-__all__ = ["render_bank", "ClipBank", "BankPair"]
+__all__ = ["render_bank", "ClipBank", "BankPair", "BankWindow"]
 
 _KEYS = ("images", "T_world_cam", "invdepth", "valid", "intrinsics", "baseline", "dynamic_id", "T_world_obj", "times", "frame_index", "facing")
 
@@ -83,6 +83,19 @@ class BankPair:
 
     def __init__(self, image1, image2, flow, valid):
         self.image1, self.image2, self.flow, self.valid = image1, image2, flow, valid
+
+
+class BankWindow:
+    """F consecutive stereo frames of one clip (a BA window): ``left``/``right`` (F, H, W)
+    float32 in [0, 1] (weather applied), ``T_world_cam`` (F, 7) wxyz_xyz, ``invdepth``
+    (F, H, W) 1/m, ``valid`` (F, H, W) (has depth), ``static`` (F, H, W) (not on a moving
+    vehicle), ``intrinsics`` (4,) fx fy cx cy, ``baseline`` (m)."""
+
+    __slots__ = ("left", "right", "T_world_cam", "invdepth", "valid", "static", "intrinsics", "baseline")
+
+    def __init__(self, left, right, T_world_cam, invdepth, valid, static, intrinsics, baseline):
+        self.left, self.right, self.T_world_cam, self.invdepth = left, right, T_world_cam, invdepth
+        self.valid, self.static, self.intrinsics, self.baseline = valid, static, intrinsics, baseline
 
 
 class ClipBank:
@@ -165,6 +178,39 @@ class ClipBank:
         if kind == "stereo":
             return BankPair(left[0], right[0], flow, valid)
         return BankPair(left[0], left[1], flow, valid)
+
+    def window(self, rng: np.random.Generator, n_frames: int, preset: str, max_stride: int = 2) -> BankWindow:
+        """Draw `n_frames` frames of one clip, evenly spaced (stride 1..`max_stride` clip
+        frames), in weather `preset`: the input of a bundle-adjustment training window."""
+        return _window(self, rng, n_frames, preset, max_stride)
+
+
+def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: str, max_stride: int = 2) -> BankWindow:
+    from jaxloc.geometry import se3_from_matrix
+
+    d = bank.clip(int(rng.integers(len(bank))))
+    n = d["images"].shape[0]
+    if n_frames > n:
+        raise JaxlocError(bank.root, f"a window of {n_frames} frames needs clips of at least that many (bank has {n})")
+    stride = int(rng.integers(1, max(1, min(max_stride, (n - 1) // max(n_frames - 1, 1))) + 1))
+    start = int(rng.integers(0, n - (n_frames - 1) * stride))
+    frames = start + stride * np.arange(n_frames)
+    left, right = d["images"][frames, 0], d["images"][frames, 1]
+    if preset != "clear":
+        from jaxloc.synth._weather import apply_weather, preset_config
+
+        depth = np.where(d["valid"][frames], 1.0 / np.maximum(d["invdepth"][frames], 1e-6), 0.0).astype(np.float32)
+        left, right = apply_weather(
+            preset_config(preset), int(rng.integers(2**31)), d["frame_index"][frames], d["times"][frames],
+            jnp.asarray(left), jnp.asarray(right), d["facing"][frames], jnp.asarray(depth),
+        )
+        left, right = np.asarray(left, np.float32), np.asarray(right, np.float32)
+    return BankWindow(
+        left.astype(np.float32), right.astype(np.float32),
+        np.asarray(se3_from_matrix(jnp.asarray(d["T_world_cam"][frames], jnp.float32)).wxyz_xyz, np.float32),
+        d["invdepth"][frames].astype(np.float32), d["valid"][frames], d["dynamic_id"][frames] < 0,  # -1 = static scene, else a vehicle id
+        np.asarray(d["intrinsics"], np.float32), np.float32(d["baseline"]),
+    )  # fmt: skip
 
 
 def _pinhole(k: np.ndarray):
