@@ -29,8 +29,8 @@ heuristics:
   turn_angle_deg: 40.0
   # calibrated to this network (paper: 0.04 / 0.1 on DROID-SLAM's confidence):
   #   .venv/bin/python train/calibrate_heuristics.py  -> confidence_high = p10 of clear pairs, low = 0.4 x high
-  confidence_low: 0.07
-  confidence_high: 0.174
+  confidence_low: 0.015
+  confidence_high: 0.038
   threshold_low: 1.8
   threshold_high: 2.4
   max_gap_s: 0.25

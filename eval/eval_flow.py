@@ -15,6 +15,13 @@ The last line printed is one JSON object:
 - `conf_auroc`: AUROC of the 1/8-resolution confidence for "block flow error < 1 px"
   over the held-out clear + heavy-rain city pairs (blocks at least half valid).
 - `conf_clear`, `conf_heavy_rain`: mean confidence (all pixels).
+- `ba_pose_clear_m`, `ba_pose_heavy_rain_m`: mean relative-translation error (m) of the
+  temporal edges of held-out 4-frame windows of those clips after the network's
+  iterations, each followed by differentiable BA (as trained by ``configs/train_ba.yaml``:
+  3 × (update, 2 Gauss–Newton steps)), started from the training perturbation (wrong
+  speed ×U(0.6, 1.4), 0.1 m, 0.01 rad); `ba_pose_start_m` is the start's error and
+  `ba_speed_ratio_*` the ratio of summed estimated to true edge lengths (1 = no speed
+  bias), averaged over windows.
 - `ms_per_update`: one update iteration, one edge, 24×80 feature map, this CPU, after
   compilation (median of repeats), plus `compile_s` of that function.
 """
@@ -53,8 +60,8 @@ def auroc(score: np.ndarray, label: np.ndarray) -> float:
 CITY_SEED = 20_000  # clip-sampler seed of the held-out city pairs (the training bank uses 1)
 
 
-def city_pairs(n_clips: int, height: int, width: int):
-    """Draw function of held-out city pairs ``(rng, kind, preset) -> pair``."""
+def city_bank(n_clips: int, height: int, width: int):
+    """The held-out clip bank (rendered on first use into the cache)."""
     import os
 
     from jaxloc.synth import ClipBank, render_bank
@@ -62,8 +69,37 @@ def city_pairs(n_clips: int, height: int, width: int):
     cache = pathlib.Path(os.environ.get("JAXLOC_CACHE", pathlib.Path.home() / ".cache" / "jaxloc"))
     root = cache / f"eval_flow_bank_{CITY_SEED}_{height}x{width}"
     render_bank(root, n_clips, CITY_SEED, height, width, n_frames=8, cities=4, progress=sys.stderr.isatty())
-    bank = ClipBank(root, indices=range(n_clips))
+    return ClipBank(root, indices=range(n_clips))
+
+
+def city_pairs(n_clips: int, height: int, width: int):
+    """Draw function of held-out city pairs ``(rng, kind, preset) -> pair``."""
+    bank = city_bank(n_clips, height, width)
     return lambda rng, kind, preset: bank.pair(rng, kind, preset, 8)
+
+
+def ba_metrics(model, bank, n: int, chunk: int = 4) -> dict[str, float]:
+    """Relative-pose error and speed ratio after the network + BA on `n` held-out
+    windows per preset (the defaults of :class:`jaxloc.net.BALossConfig`)."""
+    import equinox as eqx
+
+    from jaxloc.net._ba_loss import Windows, ba_losses
+
+    b = jn.BALossConfig()
+    run = eqx.filter_jit(lambda model, win: ba_losses(model, win, n_frames_radius=b.radius, n_iters=b.iters, ba_iters=b.ba_iters)[1])
+    out: dict[str, float] = {}
+    start = []
+    for k, preset in enumerate(("clear", "heavy_rain")):
+        rng = np.random.default_rng([SEED, 3, k])
+        ms = []
+        for a in range(0, n, chunk):
+            w = jn.bank_windows(bank, rng, min(chunk, n - a), b, (preset,))
+            ms.append({key: float(v) for key, v in run(model, Windows(**{f: jnp.asarray(x) for f, x in w.items()})).items()})
+        out[f"ba_pose_{preset}_m"] = float(np.mean([m["ba_pose_t"] for m in ms]))
+        out[f"ba_speed_ratio_{preset}"] = float(np.mean([m["ba_speed_ratio"] for m in ms]))
+        start += [m["ba_pose_t0"] for m in ms]
+    out["ba_pose_start_m"] = float(np.mean(start))
+    return out
 
 
 def synth_metrics(model, n: int, iters: int, height: int = 96, width: int = 320, chunk: int = 8, draw=None, prefix: str = "synth"):
@@ -159,7 +195,9 @@ def main(argv=None) -> int:
     t0 = time.time()
     res = {"weights": str(args.weights), "steps": meta.get("steps"), "iters": iters, "quick": args.quick}
     n = 16 if args.quick else 64
-    res.update(synth_metrics(model, n, iters, draw=city_pairs(8 if args.quick else 32, 96, 320)))
+    n_clips = 8 if args.quick else 32
+    res.update(synth_metrics(model, n, iters, draw=city_pairs(n_clips, 96, 320)))
+    res.update(ba_metrics(model, city_bank(n_clips, 96, 320), 8 if args.quick else 32))
     res.update(synth_metrics(model, n, iters, prefix="proc"))
     res["middlebury_epe"] = middlebury_epe(model, iters)
     res["ms_per_update"], res["update_compile_s"] = ms_per_update(model, 10 if args.quick else 50)

@@ -4,6 +4,7 @@ evaluation (results.csv, table.md in the paper's layouts, plots, GeoJSON)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 import shlex
 import sys
@@ -27,6 +28,8 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--configs", nargs="+", default=None, metavar="CONFIG", help="method YAMLs and/or orb-vo")
     p.add_argument("--thresholds", nargs="+", type=float, default=None, help="fixed keyframe thresholds (px) to ablate")
     p.add_argument("--suite", default=None, help="a suite YAML (eval/suites/*.yaml): sequences, configs, thresholds")
+    p.add_argument("--sequences", nargs="+", default=None, metavar="NAME",
+                   help="only these of the suite's sequences (e.g. to split a suite over processes; merge with --resume)")
     p.add_argument("--cache-dir", default=None, help="where suite sequences are rendered (default $JAXLOC_CACHE or ~/.cache/jaxloc)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a value in every method config")
@@ -48,6 +51,12 @@ def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, l
     configs, thresholds, overrides = args.configs, args.thresholds, list(args.set)
     if args.suite:
         suite, base = load_suite(args.suite)
+        only = getattr(args, "sequences", None)
+        if only:
+            unknown = sorted(set(only) - {s.name for s in suite.sequences})
+            if unknown:
+                raise JaxlocError(args.suite, f"no sequence(s) {unknown} in the suite; it has {[s.name for s in suite.sequences]}")
+            suite = dataclasses.replace(suite, sequences=tuple(s for s in suite.sequences if s.name in only))
         paths = ensure_suite(suite, base, args.cache_dir, source=args.suite, progress=not args.no_progress and sys.stderr.isatty())
         seqs += [str(p) for p in paths]
         names += [s.name for s in suite.sequences]

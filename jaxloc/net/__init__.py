@@ -29,6 +29,7 @@ from jaxloc.net._train import (
     BALossConfig as BALossConfig,
     DataConfig as DataConfig,
     TrainConfig as TrainConfig,
+    bank_windows as bank_windows,
     make_batch as make_batch,
     make_optimizer as make_optimizer,
     make_train_step as make_train_step,

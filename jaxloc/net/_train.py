@@ -37,7 +37,7 @@ from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
 from jaxloc.net._weights import load_weights, save_weights
 
 __all__ = [
-    "BALossConfig", "DataConfig", "TrainConfig", "make_batch", "make_windows", "make_optimizer", "make_train_step", "train",
+    "BALossConfig", "DataConfig", "TrainConfig", "bank_windows", "make_batch", "make_windows", "make_optimizer", "make_train_step", "train",
     "validation_pairs", "validation_windows",
 ]  # fmt: skip
 
@@ -254,12 +254,20 @@ def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
 
 def make_windows(cfg: TrainConfig, rng: np.random.Generator, n: int, preset: str | None = None, split: str = "train") -> dict[str, np.ndarray]:
     """`n` BA training windows from the clip bank (fields of :class:`jaxloc.net._ba_loss.Windows`)."""
+    d = cfg.data
+    presets = (preset,) if preset else d.presets
+    return bank_windows(_bank(d, split), rng, n, cfg.ba, presets, None if preset else d.preset_weights)
+
+
+def bank_windows(bank, rng: np.random.Generator, n: int, b: BALossConfig, presets: tuple[str, ...], preset_weights=None) -> dict[str, np.ndarray]:
+    """`n` windows of a :class:`jaxloc.synth.ClipBank` in weather drawn from `presets`
+    (by `preset_weights`, default uniform), started as `b` says: a dict of the fields of
+    :class:`jaxloc.net._ba_loss.Windows` (NumPy)."""
     from jaxloc.net._ba_loss import perturb_poses, pool_invdepth
 
-    d, b = cfg.data, cfg.ba
-    w = np.asarray(d.preset_weights, float)
-    bank = _bank(d, split)
-    ws = [bank.window(rng, b.frames, preset or d.presets[int(rng.choice(len(d.presets), p=w / w.sum()))], b.max_stride) for _ in range(n)]
+    w = np.ones(len(presets)) if preset_weights is None else np.asarray(preset_weights, float)
+    pick = lambda: presets[0] if len(presets) == 1 else presets[int(rng.choice(len(presets), p=w / w.sum()))]  # noqa: E731
+    ws = [bank.window(rng, b.frames, pick(), b.max_stride) for _ in range(n)]
     pooled = [pool_invdepth(x.invdepth, x.valid, x.static) for x in ws]
     init = [float(np.median(i[m > 0])) if (m > 0).any() else 0.1 for i, m in pooled]
     return {
@@ -396,7 +404,11 @@ def _plot(out: pathlib.Path) -> None:
     rows = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines() if l.strip()]
     tr = [r for r in rows if r.get("kind") == "train"]
     va = [r for r in rows if r.get("kind") == "val"]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    ba = [r for r in va if "val_clear_ba_pose_t" in r]
+    fig, ax = plt.subplots(1, 3 if ba else 2, figsize=(15 if ba else 10, 3.5))
+    if ba:  # BA training: relative-pose error after the network + BA on held-out windows
+        for key in ("val_clear_ba_pose_t", "val_heavy_rain_ba_pose_t"):
+            ax[2].plot([r["step"] for r in ba], [r[key] for r in ba], marker="o", label=key + " (m)")
     if tr:
         s = [r["step"] for r in tr]
         ax[0].plot(s, [r["loss"] for r in tr], lw=0.8, label="loss")
