@@ -20,8 +20,8 @@ The last line printed is one JSON object:
   iterations, each followed by differentiable BA (as trained by ``configs/train_ba.yaml``:
   3 × (update, 2 Gauss–Newton steps)), started from the training perturbation (wrong
   speed ×U(0.6, 1.4), 0.1 m, 0.01 rad); `ba_pose_start_m` is the start's error and
-  `ba_speed_ratio_*` the ratio of summed estimated to true edge lengths (1 = no speed
-  bias), averaged over windows.
+  `ba_speed_ratio_*` the ratio of the summed estimated to true edge lengths over all
+  windows (1 = no speed bias).
 - `ms_per_update`: one update iteration, one edge, 24×80 feature map, this CPU, after
   compilation (median of repeats), plus `compile_s` of that function.
 """
@@ -96,7 +96,7 @@ def ba_metrics(model, bank, n: int, chunk: int = 4) -> dict[str, float]:
             w = jn.bank_windows(bank, rng, min(chunk, n - a), b, (preset,))
             ms.append({key: float(v) for key, v in run(model, Windows(**{f: jnp.asarray(x) for f, x in w.items()})).items()})
         out[f"ba_pose_{preset}_m"] = float(np.mean([m["ba_pose_t"] for m in ms]))
-        out[f"ba_speed_ratio_{preset}"] = float(np.mean([m["ba_speed_ratio"] for m in ms]))
+        out[f"ba_speed_ratio_{preset}"] = float(np.sum([m["ba_length"] for m in ms]) / np.sum([m["ba_length_gt"] for m in ms]))
         start += [m["ba_pose_t0"] for m in ms]
     out["ba_pose_start_m"] = float(np.mean(start))
     return out

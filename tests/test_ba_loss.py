@@ -174,7 +174,7 @@ def test_training_with_the_ba_loss(bank_cfg):
         model, opt_state, m = step(model, opt_state, batch, windows)
         losses.append(float(m["ba_loss"]))
         assert np.isfinite(float(m["loss"])) and np.isfinite(float(m["grad_norm"]))
-        assert float(m["ba_pose_t0"]) > 0 and np.isfinite(float(m["ba_pose_t"])) and float(m["ba_speed_ratio"]) > 0
+        assert float(m["ba_pose_t0"]) > 0 and np.isfinite(float(m["ba_pose_t"])) and float(m["ba_length_gt"]) > 0
         if k == 1:  # lr is 0 at the first warm-up step
             for name in ("agg1", "agg2", "delta_head", "conf_head"):
                 a = jax.tree.leaves(eqx.filter(getattr(model0.update, name), eqx.is_array))

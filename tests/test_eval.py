@@ -243,3 +243,25 @@ def test_resume_keeps_finished_runs_and_reruns_changed_ones(scene, evaluated, tm
     ran.clear()
     assert main([*args, *overrides()]) == 0
     assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
+
+
+def test_suite_sequences_subset(scene, evaluated, tmp_path, monkeypatch, capsys):
+    from jaxloc.evaluate import _runs
+
+    before = read_results_csv(evaluated / "results.csv")
+    ran = []
+
+    def fake_execute(task, progress):
+        ran.append(task.seq_name)
+        row = next(r for r in before if (r["method"], r["threshold"]) == ("MDS", 0.6))
+        return [dict(row, sequence=task.seq_name, run_dir=str(tmp_path / "o" / "runs" / task.seq_name / "MDS"))]
+
+    monkeypatch.setattr(_runs, "_execute", fake_execute)
+    suite = tmp_path / "two.yaml"
+    suite.write_text(f"name: two\nconfigs: [{MDS}]\nthresholds: [0.6]\nsequences:\n  - {{name: a, path: {scene}}}\n  - {{name: b, path: {scene}}}\n")
+    (tmp_path / "o" / "runs" / "b" / "MDS").mkdir(parents=True)
+    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--no-progress", "--no-plots", *overrides()]
+    assert main([*args, "--sequences", "b"]) == 0
+    assert ran == ["b"] and {r["sequence"] for r in read_results_csv(tmp_path / "o" / "results.csv")} == {"b"}
+    assert main([*args, "--sequences", "zz"]) == 2
+    assert "no sequence(s) ['zz'] in the suite" in capsys.readouterr().err

@@ -138,10 +138,11 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
         rho = jax.lax.stop_gradient(res.invdepth)
     e0_t, e0_r = _geodesic(T_gt, jaxlie.SE3(win.T_init), ii, jj)
     length = lambda T: jnp.linalg.norm((jax.tree.map(lambda x: x[jj], T).inverse() @ jax.tree.map(lambda x: x[ii], T)).translation(), axis=-1)  # noqa: E731
-    # ratio of summed lengths: a window of a car at rest has edges of length ~0
-    ratio = (length(T) * temporal).sum() / jnp.maximum((length(T_gt) * temporal).sum(), 1e-3)
     metrics = {
-        "ba_speed_ratio": ratio,
+        # summed edge lengths (m), estimated and true: their ratio over many windows is the
+        # speed bias (a per-window ratio explodes for a car at rest)
+        "ba_length": (length(T) * temporal).sum(),
+        "ba_length_gt": (length(T_gt) * temporal).sum(),
         "ba_pose_t": (dt * temporal).sum() / temporal.sum(),
         "ba_pose_r": (dr * temporal).sum() / temporal.sum(),
         "ba_pose_t0": (e0_t * temporal).sum() / temporal.sum(),
@@ -167,7 +168,7 @@ def ba_losses(
     iterations, each followed by `ba_iters` Gauss–Newton steps; `weights` of (pose,
     residual, flow). Returns ``(loss, metrics)``; ``ba_pose_t`` (m) / ``ba_pose_r``
     (rad) are the final relative-pose errors, ``ba_pose_t0`` that of the start, and
-    ``ba_speed_ratio`` the ratio of the summed estimated to true edge lengths.
+    ``ba_length`` / ``ba_length_gt`` the summed estimated / true temporal edge lengths (m).
     """
     F = windows.left.shape[1]
     ii, jj, st = (jnp.asarray(a) for a in window_graph(F, n_frames_radius))
