@@ -1,9 +1,12 @@
 """Copy a run's best weights into jaxloc/net/weights/<name>.eqx with metadata and eval metrics.
 
     .venv/bin/python train/ship_weights.py runs/small [--name small] [--quick]
+    .venv/bin/python train/ship_weights.py --metrics-only [--name small]
 
 Runs eval/eval_flow.py on the weights and stores its JSON under ``metrics.eval_flow``
 in ``<name>.json`` (next to the training config, steps, seed, the training command).
+``--metrics-only`` re-evaluates the weights already shipped and rewrites only their
+``metrics.eval_flow`` (the .eqx bytes stay the same, so eval fingerprints still match).
 """
 
 from __future__ import annotations
@@ -22,28 +25,40 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", help="run directory with best.eqx")
+    ap.add_argument("run", nargs="?", help="run directory with best.eqx")
+    ap.add_argument("--metrics-only", action="store_true", help="re-evaluate the shipped weights, update their metrics only")
     ap.add_argument("--name", default=jn.DEFAULT_WEIGHTS)
     ap.add_argument("--quick", action="store_true", help="quick evaluation")
     ap.add_argument("--lineage", action="append", default=[], help="how the run's --init-from weights were made (repeatable, oldest first)")
     args = ap.parse_args(argv)
-    model, meta = jn.load_weights(pathlib.Path(args.run) / "best.eqx")
-    with tempfile.TemporaryDirectory() as d:
-        out = pathlib.Path(d) / "eval.json"
-        cmd = [sys.executable, str(ROOT / "eval" / "eval_flow.py"), "--weights", str(pathlib.Path(args.run) / "best.eqx"), "--out", str(out)]
-        subprocess.run(cmd + (["--quick"] if args.quick else []), check=True)
-        ev = json.loads(out.read_text())
+    if (args.run is None) != args.metrics_only:
+        ap.error("give a run directory, or --metrics-only for the shipped weights")
+    dest = jn.default_weights_path(args.name)
+    src = dest if args.metrics_only else pathlib.Path(args.run) / "best.eqx"
+    model, meta = jn.load_weights(src)
+    ev = _eval_flow(src, args.quick)
     meta.pop("net", None)
     meta.pop("format", None)
-    meta["metrics"] = {"validation": meta.get("metrics", {}), "eval_flow": ev}
-    if args.lineage:
-        meta["lineage"] = args.lineage
-    meta["shipped_by"] = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
-    dest = jn.default_weights_path(args.name)
+    if args.metrics_only:
+        meta.setdefault("metrics", {})["eval_flow"] = ev
+        meta["metrics_by"] = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
+    else:
+        meta["metrics"] = {"validation": meta.get("metrics", {}), "eval_flow": ev}
+        if args.lineage:
+            meta["lineage"] = args.lineage
+        meta["shipped_by"] = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
     jn.save_weights(dest, model, meta)
     print(f"wrote {dest} ({dest.stat().st_size / 1e6:.1f} MB) and {jn.metadata_path(dest)}")
     print(json.dumps(ev))
     return 0
+
+
+def _eval_flow(weights: pathlib.Path, quick: bool) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        out = pathlib.Path(d) / "eval.json"
+        cmd = [sys.executable, str(ROOT / "eval" / "eval_flow.py"), "--weights", str(weights), "--out", str(out)]
+        subprocess.run(cmd + (["--quick"] if quick else []), check=True)
+        return json.loads(out.read_text())
 
 
 if __name__ == "__main__":
