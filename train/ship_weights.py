@@ -56,8 +56,10 @@ def main(argv=None) -> int:
 def _eval_flow(weights: pathlib.Path, quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as d:
         out = pathlib.Path(d) / "eval.json"
-        cmd = [sys.executable, str(ROOT / "eval" / "eval_flow.py"), "--weights", str(weights), "--out", str(out)]
-        subprocess.run(cmd + (["--quick"] if quick else []), check=True)
+        w = weights.resolve()
+        w = w.relative_to(ROOT) if w.is_relative_to(ROOT) else w  # a path that means something on another checkout
+        cmd = [sys.executable, str(ROOT / "eval" / "eval_flow.py"), "--weights", str(w), "--out", str(out)]
+        subprocess.run(cmd + (["--quick"] if quick else []), check=True, cwd=ROOT)
         return json.loads(out.read_text())
 
 
