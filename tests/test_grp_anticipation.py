@@ -394,3 +394,31 @@ def test_an_unreachable_grp_prediction_is_not_used():
         assert bool(pred.used_grp) == used
         if not used:
             np.testing.assert_allclose(pred.T_world_cam.as_matrix(), pred.T_world_cam_motion.as_matrix())
+
+
+def test_the_pipeline_history_holds_the_curvature_baseline_at_a_slow_turn():
+    """A 12 m radius turn at 1.5 m/s with a keyframe forced every 0.25 s (0.375 m
+    apart): the VO's keyframe history spans the shipped 8 m baseline and gives 1/12;
+    an 8-keyframe history spans 2.6 m and shows no turn (the GRP never fired). Every
+    shipped config's baseline fits the history at 1 m/s with keyframes at max_gap_s."""
+    import pathlib
+
+    from jaxloc.slam import load_method_config
+    from jaxloc.slam._step import HISTORY_SIZE
+
+    R, ds = 12.0, 1.5 * 0.25
+    s = ds * np.arange(40)
+    arc = [_pose(float(R - R * np.cos(v / R)), float(R * np.sin(v / R)), float(v / R)) for v in s]
+    got = {}
+    for size in (8, HISTORY_SIZE):
+        h = _init(arc[0], 0.0, size=size)
+        for k, T in enumerate(arc[1:], 1):
+            h = _push(h, T, 0.25 * k)
+        got[size] = float(grp.history_curvature(h, 8.0))
+    print(got)
+    assert got[8] == 0.0
+    np.testing.assert_allclose(got[HISTORY_SIZE], 1.0 / R, rtol=0.02)
+    root = pathlib.Path(__file__).resolve().parents[1] / "configs"
+    for name in ("mds_grp.yaml", "mds_grp_h.yaml", "mds_cgrp_h.yaml"):
+        cfg = load_method_config(root / name)
+        assert HISTORY_SIZE * cfg.heuristics.max_gap_s * 1.0 >= cfg.grp.curvature_baseline_m, name

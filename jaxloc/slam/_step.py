@@ -41,8 +41,11 @@ from jaxloc.slam._source import CorrespondenceSource, FrameData
 # optimistix's default Cauchy test (1e-4 on scaled variables) stops early, and in a
 # sliding window those inexact solves compound from keyframe to keyframe.
 _TOL = 1e-8
-# keyframes kept for the motion models and the curvature test (a baseline of metres)
-_HISTORY = 8
+# keyframes kept for the motion models and the curvature test: the curvature baseline
+# (8 m in the shipped configs) must fit in it at turning speed with keyframes forced
+# every 0.25 s. 8 keyframes spanned ~4-8 m at the suite's turns, so the GRP never
+# fired there; 32 hold 8 m down to 1 m/s. A few hundred bytes of state.
+HISTORY_SIZE = 32
 
 __all__ = ["State", "FrameOutput", "Pipeline", "Decision", "init_state", "step", "decide", "keyframe_branch", "tracking_branch", "finish"]
 
@@ -177,7 +180,7 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
         T_world_cam=I,
         T_prev=I,
         t_frame=jnp.asarray(0.0, jnp.float32),
-        history=grp.history_init(I, jnp.asarray(0.0), size=_HISTORY),
+        history=grp.history_init(I, jnp.asarray(0.0), size=HISTORY_SIZE),
         heur=heuristics.heuristics_init(jnp.asarray(0.0)),
         n_frames=jnp.asarray(0, jnp.int32),
         n_keyframes=jnp.asarray(0, jnp.int32),
