@@ -220,8 +220,12 @@ def test_resume_keeps_finished_runs_and_reruns_changed_ones(scene, evaluated, tm
         return [dict(next(r for r in before if (r["method"], r["threshold"]) == (m.label, m.threshold))) for m in task.methods]
 
     monkeypatch.setattr(_runs, "_execute", fake_execute)
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
     assert main([*args, "--resume", *overrides()]) == 0
     assert ran == []  # nothing changed: every run is kept
+    assert list(cwd.iterdir()) == []  # the blur cache stays in the output folder, not the working directory
     after = read_results_csv(out / "results.csv")
     key = lambda r: (r["method"], str(r["threshold"]))  # noqa: E731
     assert sorted(map(key, after)) == sorted(map(key, before))

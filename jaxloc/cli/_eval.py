@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         write_results_csv(out / "results.csv", rows)
         atomic_write_text(out / "table.md", tables_markdown(rows, command=command))
 
-    rows = run_eval(tasks, ray_address=args.ray, show_progress=not args.no_progress, on_task_done=flush, previous=previous)
+    rows = run_eval(tasks, ray_address=args.ray, show_progress=not args.no_progress, on_task_done=flush, previous=previous, blur_dir=out / "blur")
     write_results_csv(out / "results.csv", rows)
     table = tables_markdown(rows, command=command)
     atomic_write_text(out / "table.md", table)

@@ -11,6 +11,7 @@ returns the result rows (:data:`jaxloc.evaluate.RESULT_COLUMNS`).
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import re
 import warnings
@@ -334,12 +335,14 @@ def run_eval(
     show_progress: bool = True,
     on_task_done: Callable[[EvalTask, list[dict]], None] | None = None,
     previous: Sequence[dict] = (),
+    blur_dir: str | os.PathLike | None = None,
 ) -> list[dict]:
     """Execute the tasks (locally, or spread over a Ray cluster) with a progress bar over
     the runs; returns all result rows — `previous` (e.g. from :func:`resume_tasks`)
     first, then the tasks' in task order — with the blur index and rain flag filled in.
     `on_task_done(task, rows_so_far)` is called after each task (to flush partial
-    results)."""
+    results). The blur indices are cached in `blur_dir` (default: ``blur/`` in the
+    first task's output folder; required when every run is in `previous`)."""
     import sys
 
     from tqdm import tqdm
@@ -348,13 +351,16 @@ def run_eval(
     from jaxloc.evaluate._results import is_rain_sequence
 
     blur: dict[str, float] = {}
-    out_root = tasks[0].out_root if tasks else "."
+    if blur_dir is None:
+        if not tasks and previous:
+            raise ValueError("run_eval: blur_dir is needed when there are no tasks to take the output folder from")
+        blur_dir = pathlib.Path(tasks[0].out_root if tasks else ".") / "blur"
 
     def fill(rows):
         for r in rows:
             p = r["sequence_path"]
             if p not in blur:
-                blur[p] = sequence_blur_index(p, pathlib.Path(out_root) / "blur")
+                blur[p] = sequence_blur_index(p, blur_dir)
             r["blur_index"] = blur[p]
             r["rain"] = is_rain_sequence(p)
         return rows
