@@ -39,14 +39,15 @@ def main(argv=None) -> int:
     ev = _eval_flow(src, args.quick)
     meta.pop("net", None)
     meta.pop("format", None)
+    by = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
     if args.metrics_only:
         meta.setdefault("metrics", {})["eval_flow"] = ev
-        meta["metrics_by"] = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
+        meta["metrics_by"] = by
     else:
         meta["metrics"] = {"validation": meta.get("metrics", {}), "eval_flow": ev}
         if args.lineage:
             meta["lineage"] = args.lineage
-        meta["shipped_by"] = "python train/ship_weights.py " + " ".join(argv or sys.argv[1:])
+        meta["shipped_by"] = by
     jn.save_weights(dest, model, meta)
     print(f"wrote {dest} ({dest.stat().st_size / 1e6:.1f} MB) and {jn.metadata_path(dest)}")
     print(json.dumps(ev))
