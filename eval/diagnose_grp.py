@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloc.data import open_sequence, read_tum
+from jaxloc.errors import JaxlocError
 from jaxloc.evaluate import read_results_csv
 from jaxloc.geometry import menger_curvature
 
@@ -45,7 +46,7 @@ def _show(out: str, rows: list[dict], seq: str, method: str, span: str) -> int:
     path = next((r["sequence_path"] for r in rows if r["sequence"] == seq), None)
     run = pathlib.Path(out) / "runs" / seq / method
     if path is None or not (run / "frames.csv").is_file():
-        sys.exit(f"diagnose_grp: error: {run}: no such run in {out}/results.csv")
+        raise JaxlocError(run, f"no such run in {out}/results.csv")
     a, b = (int(v) for v in span.split(":"))
     d_gt = _steps(open_sequence(path).poses[:, :3, 3])
     d_est = _steps(read_tum(run / "trajectory.tum").positions)
@@ -96,4 +97,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except JaxlocError as e:
+        print(f"diagnose_grp: error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -269,3 +269,29 @@ def test_suite_sequences_subset(scene, evaluated, tmp_path, monkeypatch, capsys)
     assert ran == ["b"] and {r["sequence"] for r in read_results_csv(tmp_path / "o" / "results.csv")} == {"b"}
     assert main([*args, "--sequences", "zz"]) == 2
     assert "no sequence(s) ['zz'] in the suite" in capsys.readouterr().err
+
+
+def test_diagnose_grp_curvature_and_report(evaluated, capsys):
+    """eval/diagnose_grp.py: on a path that runs straight for 20 m, then along a 15 m
+    radius, the curvature over an 8 m baseline is 0 on the straight, 1/15 on the arc;
+    on an evaluated folder it reports every sequence, and a missing run is a one-line
+    error with exit code 2."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    spec = importlib.util.spec_from_file_location("diagnose_grp", ROOT / "eval/diagnose_grp.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    R = 15.0
+    straight = np.stack([np.zeros(41), np.linspace(0.0, 20.0, 41)], -1)
+    v = np.linspace(0.0, 30.0, 121)[1:] / R
+    arc = np.stack([R - R * np.cos(v), 20.0 + R * np.sin(v)], -1)
+    k = mod.gt_curvature(np.concatenate([straight, arc]), 8.0)
+    np.testing.assert_allclose(k[16:24], 0.0, atol=1e-6)  # 8 m of straight on both sides
+    np.testing.assert_allclose(k[41 + 40 : 41 + 80], 1.0 / R, rtol=1e-3)
+    assert k[0] == 0.0 and k[-1] == 0.0  # no baseline at the ends
+    assert mod.main([str(evaluated)]) == 0
+    assert "GT max curvature over 8 m" in capsys.readouterr().out
+    bad = subprocess.run([sys.executable, str(ROOT / "eval/diagnose_grp.py"), str(evaluated), "--show", "nope", "MDS", "0:3"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("diagnose_grp: error:") and len(bad.stderr.strip().splitlines()) == 1
