@@ -38,6 +38,7 @@ from jaxloc.slam._source import (
     CorrespondenceSource as CorrespondenceSource,
     EdgeRevision as EdgeRevision,
     FrameData as FrameData,
+    ClassicalSource as ClassicalSource,
     LearnedSource as LearnedSource,
     OracleSource as OracleSource,
 )

@@ -15,6 +15,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxloc.classical import ClassicalConfig
 from jaxloc.config import load_config
 from jaxloc.grp import GrpConfig, GrpParams
 from jaxloc.heuristics import HeuristicsConfig, HeuristicsParams
@@ -26,7 +27,7 @@ class FrontendParams(eqx.Module):
     """Array-valued frontend numbers (vmappable)."""
 
     cull_threshold: Float[Array, ""]
-    oracle_eta: Float[Array, ""]
+    fixed_eta: Float[Array, ""]
     initial_invdepth: Float[Array, ""]
     min_image_std: Float[Array, ""]
     max_track_jump_m: Float[Array, ""]
@@ -47,7 +48,10 @@ class FrontendConfig:
     flow the last BA pose induces),
     `motion_filter`: the keyframe decision's mean flow — "identity" (DROID: one update
     iteration at identity flow; it underestimates flows beyond the operator's reach in
-    one step) or "tracked" (the tracked flow from the keyframe to the frame).
+    one step), "tracked" (the source's tracked flow from the keyframe to the frame, over
+    the cells it has a correspondence for) or "induced" (the flow the tracked pose
+    induces through the keyframe's depth, over every cell: a source whose matches fail
+    on large flows, as DIS does, would otherwise see the mean of the small ones only).
     `flow_ref_width`: the unit of the keyframe and cull thresholds. 0: 1/8-resolution
     pixels of the working image (DROID's unit, which makes a threshold mean less motion
     the wider the image); W > 0: 1/8-resolution pixels of a W-pixel-wide image, flows
@@ -59,9 +63,16 @@ class FrontendConfig:
     pose) or "turns" (only GRP predictions; elsewhere the frame's tracked pose, which in
     jaxloc is already a motion-only BA measurement started from constant velocity).
 
+    `robust_px`: Cauchy scale (1/8 px) of an iteratively reweighted BA: each target's
+    confidence is multiplied by ``1 / (1 + (r / robust_px)²)``, r its distance from the
+    coordinates the current poses induce (tracking: from the second round on; the
+    window: at every iteration); 0 = off (the learned source's confidence already
+    down-weights its outliers).
+
     Numbers (arrays in :class:`FrontendParams`): `cull_threshold` — DROID's rule: after a
     new keyframe, the one before it is removed when its mean induced flow (1/8 px) to its
-    predecessor is below this; `oracle_eta` — depth damping used with the oracle source;
+    predecessor is below this; `fixed_eta` — depth damping of the sources without a learned
+    damping head (oracle, classical);
     `initial_invdepth` (1/m) of the very first keyframe (the stereo edge fixes it);
     `min_image_std` — a frame whose intensity std is below this (all black / all white /
     frozen) is not tracked: it keeps the prediction and is flagged; `max_track_jump_m` —
@@ -81,8 +92,9 @@ class FrontendConfig:
     motion_filter: str = "tracked"
     flow_ref_width: float = 0.0
     prediction_init: str = "always"
+    robust_px: float = 0.0
     cull_threshold: float = 2.4
-    oracle_eta: float = 1e-3
+    fixed_eta: float = 1e-3
     initial_invdepth: float = 0.1
     min_image_std: float = 0.01
     max_track_jump_m: float = 2.0
@@ -91,8 +103,8 @@ class FrontendConfig:
     def __post_init__(self):
         if self.prediction_init not in ("always", "turns"):
             raise ValueError(f"prediction_init must be always or turns, got {self.prediction_init!r}")
-        if self.motion_filter not in ("identity", "tracked"):
-            raise ValueError(f"motion_filter must be identity or tracked, got {self.motion_filter!r}")
+        if self.motion_filter not in ("identity", "tracked", "induced"):
+            raise ValueError(f"motion_filter must be identity, tracked or induced, got {self.motion_filter!r}")
         if self.buffer_size < 3:
             raise ValueError(f"buffer_size must be >= 3, got {self.buffer_size}")
         if not 1 <= self.edge_radius < self.buffer_size:
@@ -100,13 +112,15 @@ class FrontendConfig:
         for name in ("update_iters", "ba_steps", "track_iters", "track_ba_steps", "track_rounds"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.robust_px < 0:
+            raise ValueError(f"robust_px must be >= 0, got {self.robust_px}")
         if not self.initial_invdepth > 0:
             raise ValueError("initial_invdepth must be > 0")
 
     def to_params(self, dtype=jnp.float32) -> FrontendParams:
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return FrontendParams(
-            f(self.cull_threshold), f(self.oracle_eta), f(self.initial_invdepth), f(self.min_image_std),
+            f(self.cull_threshold), f(self.fixed_eta), f(self.initial_invdepth), f(self.min_image_std),
             f(self.max_track_jump_m), f(self.min_track_support),
         )
 
@@ -125,7 +139,9 @@ class MethodConfig:
 
     - `name`: the label in tables ("MDS", "MDS+GRP", "MDS+GRP+H", "MDS+CGRP+H").
     - `source`: "learned" (the shipped correspondence network, or `weights`) or
-      "oracle" (ground-truth flow from a synthetic sequence's depth_0/ and poses.txt).
+      "classical" (OpenCV SGBM stereo + DIS flow, consistency-checked; the `classical:`
+      section) or "oracle" (ground-truth flow from a synthetic sequence's depth_0/ and
+      poses.txt).
     - `height`, `width`: working resolution (multiples of 8; frames are resized).
     - `chunk`: frames read and run per call (streaming; memory O(chunk)).
     - `driver`: "scan" (one ``lax.scan`` per chunk), "loop" (the jitted step called per
@@ -134,13 +150,14 @@ class MethodConfig:
     """
 
     name: str = "MDS"
-    source: Literal["learned", "oracle"] = "learned"
+    source: Literal["learned", "classical", "oracle"] = "learned"
     weights: str = ""
     height: int = 192
     width: int = 640
     chunk: int = 32
     driver: Literal["auto", "scan", "loop"] = "auto"
     frontend: FrontendConfig = dataclasses.field(default_factory=FrontendConfig)
+    classical: ClassicalConfig = dataclasses.field(default_factory=ClassicalConfig)
     grp: GrpConfig = dataclasses.field(default_factory=lambda: GrpConfig(enabled=False))
     heuristics: HeuristicsConfig = dataclasses.field(default_factory=lambda: HeuristicsConfig(enabled=False))
 

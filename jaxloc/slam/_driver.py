@@ -24,7 +24,7 @@ from jaxloc.geometry import StereoRig
 from jaxloc.grp import Route, empty_route
 from jaxloc.slam._config import MethodConfig, MethodParams
 from jaxloc.slam._depth import sequence_invdepth
-from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
+from jaxloc.slam._source import ClassicalSource, CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
 __all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "resolve_driver"]
@@ -33,7 +33,9 @@ __all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunRes
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
     """The configured correspondence source."""
     if cfg.source == "oracle":
-        return OracleSource(rig_feat, jnp.asarray(cfg.frontend.oracle_eta, jnp.float32))
+        return OracleSource(rig_feat, jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
+    if cfg.source == "classical":
+        return ClassicalSource(cfg.classical, jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
     from jaxloc import net
 
     model, _ = net.load_weights(cfg.weights) if cfg.weights else net.load_default()

@@ -9,23 +9,30 @@ buffer), builds per-edge state for a batch of edges, and revises target coordina
   depths) → new edge state, target coordinates, confidence in (0, 1) and damping.
 
 The learned source is DROID-SLAM's: correlation pyramid + ConvGRU update operator.
-The oracle serves ground-truth flow computed from the synthetic renderer's depth and
-poses, for testing everything downstream of the network.
+The classical source is OpenCV's: SGBM disparity on the stereo edge and DIS optical
+flow on the temporal ones, consistency-checked (:mod:`jaxloc.classical`), a CPU method
+for real data and the reference the network must beat. The oracle serves ground-truth
+flow computed from the synthetic renderer's depth and poses, for testing everything
+downstream of the network.
 """
 
 from __future__ import annotations
 
 import abc
+import collections
+import hashlib
+import threading
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jaxlie
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from jaxloc.geometry import Pinhole, StereoRig, pixel_grid, reproject
 
-__all__ = ["CorrespondenceSource", "LearnedSource", "OracleSource", "EdgeRevision", "FrameData"]
+__all__ = ["CorrespondenceSource", "LearnedSource", "ClassicalSource", "OracleSource", "EdgeRevision", "FrameData"]
 
 
 class FrameData(eqx.Module):
@@ -147,6 +154,106 @@ class OracleSource(CorrespondenceSource):
         inside = (uv[..., 0] >= 0) & (uv[..., 0] <= w - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= h - 1)
         valid = ok & inside & (inv > 0)
         return _OracleEdges(jnp.where(valid[..., None], uv, grid[None]), valid.astype(uv.dtype))
+
+    def update(self, edges, coords1, target):
+        eta = jnp.broadcast_to(self.eta, edges.valid.shape)
+        return edges, EdgeRevision(edges.target, edges.valid, eta)
+
+
+class _ClassicalFeatures(eqx.Module):
+    left: Float[Array, "H W"]
+    right: Float[Array, "H W"]
+
+
+class _FixedEdges(eqx.Module):
+    target: Float[Array, "E h w 2"]
+    valid: Float[Array, "E h w"]
+
+
+class _EdgeCache:
+    """Memo of classical edge results keyed by the images' bytes.
+
+    A keyframe window re-creates the same edges at every keyframe (34 edges with 8
+    keyframes and radius 2, of which 5 are new), and a new keyframe's edge from its
+    predecessor is the frame's tracking edge: remembering results makes a keyframe cost
+    its new edges only. The callback stays a function of its inputs (same images, same
+    result), so the step is still pure; the key is a digest of the images themselves.
+    """
+
+    def __init__(self, size: int = 512):
+        self.size = size
+        self.items: collections.OrderedDict = collections.OrderedDict()
+        self.lock = threading.Lock()
+
+    def get(self, key, compute):
+        with self.lock:
+            if key in self.items:
+                self.items.move_to_end(key)
+                return self.items[key]
+        val = compute()
+        with self.lock:
+            self.items[key] = val
+            if len(self.items) > self.size:
+                self.items.popitem(last=False)
+        return val
+
+
+_CACHE = _EdgeCache()
+
+
+def _digest(img: np.ndarray) -> bytes:
+    return hashlib.blake2b(np.ascontiguousarray(img).tobytes(), digest_size=16).digest()
+
+
+def _classical_edges_host(cfg, src: np.ndarray, dst_left: np.ndarray, dst_right: np.ndarray, is_stereo: np.ndarray):
+    from jaxloc import classical
+
+    E, H, W = src.shape
+    h, w = H // 8, W // 8
+    target = np.zeros((E, h, w, 2), np.float32)
+    conf = np.zeros((E, h, w), np.float32)
+    for e in range(E):
+        stereo = bool(is_stereo[e])
+        dst = dst_right[e] if stereo else dst_left[e]
+
+        def compute(a=src[e], b=dst, stereo=stereo):
+            if stereo:
+                disp, ok = classical.stereo_disparity(a, b, cfg)
+                d2 = np.stack([-disp, np.zeros_like(disp)], -1)
+            else:
+                d2, ok = classical.dense_flow(a, b, cfg)
+            return classical.block_targets(d2, ok, cfg.min_valid_frac)
+
+        target[e], conf[e] = _CACHE.get((stereo, cfg, _digest(src[e]), _digest(dst)), compute)
+    return target, conf
+
+
+class ClassicalSource(CorrespondenceSource):
+    """OpenCV correspondences on the 1/8 grid (:mod:`jaxloc.classical`), through
+    ``jax.pure_callback``: SGBM disparity (left–right checked) for a stereo edge, DIS
+    flow (forward–backward checked) for a temporal one. The targets do not depend on
+    the current coordinates, so every update returns the same revision, the fraction of
+    consistent pixels in a cell as its confidence and a fixed damping `eta`.
+    """
+
+    cfg: object = eqx.field(static=True)  # jaxloc.classical.ClassicalConfig (hashable)
+    eta: Float[Array, ""]
+
+    def features(self, frame: FrameData) -> _ClassicalFeatures:
+        return _ClassicalFeatures(frame.left, frame.right)
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        E, H, W = feats_i.left.shape
+        shapes = (
+            jax.ShapeDtypeStruct((E, H // 8, W // 8, 2), jnp.float32),
+            jax.ShapeDtypeStruct((E, H // 8, W // 8), jnp.float32),
+        )
+        f = lambda a, b, c, d: _classical_edges_host(self.cfg, a, b, c, d)  # noqa: E731
+        target, conf = jax.pure_callback(
+            f, shapes, feats_i.left.astype(jnp.float32), feats_j.left.astype(jnp.float32),
+            feats_i.right.astype(jnp.float32), is_stereo, vmap_method="sequential",
+        )  # fmt: skip
+        return _FixedEdges(target, conf)
 
     def update(self, edges, coords1, target):
         eta = jnp.broadcast_to(self.eta, edges.valid.shape)

@@ -158,6 +158,21 @@ def _flow_unit(cfg: FrontendConfig, w8: int) -> float:
     return cfg.flow_ref_width / (8.0 * w8) if cfg.flow_ref_width > 0 else 1.0
 
 
+def _robust_weight(cfg: FrontendConfig, target, coords) -> Float[Array, "..."] | float:
+    """Cauchy IRLS weight ``1 / (1 + (r / robust_px)²)`` of each target's distance r
+    (1/8 px) from the coordinates the current poses induce; 1 when `robust_px` is 0.
+
+    A source whose confidence does not flag its outliers (the classical one: a DIS match
+    on the road can be consistent both ways and 14 px off) drags a least-squares pose
+    by them: on a KITTI step of 1.2 m, 5 % such cells pulled the motion-only solution to
+    0.72 m, where RANSAC-PnP on the same cells finds 1.14 m.
+    """
+    if cfg.robust_px <= 0:
+        return 1.0
+    r2 = jnp.sum((target - coords) ** 2, axis=-1)
+    return 1.0 / (1.0 + r2 / cfg.robust_px**2)
+
+
 def _frame_distance(pipe: Pipeline, buf: KeyframeBuffer, a, b) -> Float[Array, ""]:
     """DROID's keyframe distance: mean induced flow magnitude a↔b (1/8 px), both ways."""
     ii = jnp.stack([a, b])
@@ -238,13 +253,16 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     inv = jnp.stack([buf.invdepth[k], buf.invdepth[k]])
     T_cur, first, ok_all = T_pred, None, jnp.asarray(True)
     coords = target = induced(T_pred)
-    for _ in range(cfg.track_rounds):
+    for r in range(cfg.track_rounds):
         c1, tgt = coords, target
         for _ in range(cfg.track_iters):
             edges, rev = pipe.source.update(edges, c1, tgt)
             first = rev if first is None else first
             c1, tgt = rev.target, rev.target
-        weight = jnp.repeat(rev.confidence[..., None], 2, axis=-1)
+        conf = rev.confidence
+        if r > 0:  # IRLS: the last round's pose is the estimate the residuals are taken at
+            conf = conf * _robust_weight(cfg, rev.target, coords)
+        weight = jnp.repeat(conf[..., None], 2, axis=-1)
         poses = jaxlie.SE3(jnp.stack([T_kf.wxyz_xyz, T_cur.wxyz_xyz]))
         res = ba.solve_motion_only(
             poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
@@ -258,6 +276,9 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     if cfg.motion_filter == "identity":
         _, mf, _ = _edge_from_identity(pipe, buf, _take1(buf.feats, k), feats, stereo=False, n_iters=1)
         flow_mag, confidence = _mean_flow(mf, grid), mf.confidence.mean()
+    elif cfg.motion_filter == "induced":
+        flow_mag = jnp.linalg.norm(induced(T_cur) - grid, axis=-1).mean()
+        confidence = first.confidence.mean()
     else:
         flow_mag, confidence = _mean_flow(rev, grid), first.confidence.mean()
     flow_mag = flow_mag * _flow_unit(cfg, w)
@@ -314,7 +335,7 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         T, inv, edges, target, _ok, _code, _cost = carry
         coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
         edges, rev = pipe.source.update(edges, coords1, target)
-        w = rev.confidence * edge_on[:, None, None]
+        w = rev.confidence * edge_on[:, None, None] * _robust_weight(cfg, rev.target, coords1)
         weight = jnp.repeat(w[..., None], 2, axis=-1)
         # per-keyframe damping: mean of the edges leaving each keyframe (DROID's GraphAgg)
         onehot = (ii[:, None] == jnp.arange(K)[None]).astype(w.dtype) * edge_on[:, None]
