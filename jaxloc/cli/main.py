@@ -21,6 +21,7 @@ _COMMANDS: dict[str, str] = {
     "ate": "jaxloc.cli._ate",
     "synth": "jaxloc.cli._synth",
     "blur": "jaxloc.cli._blur",
+    "weather": "jaxloc.cli._weather",
     "train": "jaxloc.cli._train",
     "run": "jaxloc.cli._run",
     "eval": "jaxloc.cli._eval",

@@ -55,6 +55,11 @@ class DataConfig:
       stereo and temporal pairs up to `bank_max_gap` frames apart, weather applied per
       pair), the rest procedural. The last `bank_val_clips` clips of the bank are held
       out for validation.
+    - `real_bank`, `real_fraction`: a second bank of the same format made from real,
+      unlabeled stereo video with classical teachers (``train/make_real_bank.py``:
+      ORB-VO poses, left–right-checked SGBM depth, DIS static check); each bank pair and
+      each BA window is drawn from it with probability `real_fraction`. Its last
+      `bank_val_clips` // 4 clips are held out and validated as ``val_real_*``.
     - `warm_fraction`: share of pairs whose iterations start from a perturbed ground
       truth instead of identity, as the VO's tracking and window edges start from
       predicted poses: the block-mean flow scaled by U(`warm_scale`) (over- and
@@ -85,8 +90,14 @@ class DataConfig:
     bank_val_clips: int = 40
     warm_fraction: float = 0.0
     warm_scale: tuple[float, float] = (0.3, 1.9)
+    real_bank: str = ""
+    real_fraction: float = 0.0
 
     def __post_init__(self):
+        if not 0.0 <= self.real_fraction <= 1.0:
+            raise ValueError(f"data.real_fraction must be in [0, 1], got {self.real_fraction}")
+        if self.real_fraction > 0 and not self.real_bank:
+            raise ValueError("data.real_fraction > 0 needs data.real_bank (a directory written by train/make_real_bank.py)")
         if self.source not in ("pairs", "synth", "mix", "bank"):
             raise ValueError(f"data.source must be pairs, synth, mix or bank, got {self.source!r}")
         if self.source == "bank" and not self.bank:
@@ -175,27 +186,31 @@ _SAMPLERS: dict = {}
 _BANKS: dict = {}
 
 
-def _bank(d: DataConfig, split: str):
-    """The training or validation part of the clip bank (opened once per process)."""
+def _bank(d: DataConfig, split: str, real: bool = False):
+    """The training or validation part of the rendered (or the `real`) clip bank,
+    opened once per process."""
     from jaxloc.synth import ClipBank
 
-    key = (d.bank, split)
+    root, n_val = (d.real_bank, max(d.bank_val_clips // 4, 1)) if real else (d.bank, d.bank_val_clips)
+    key = (root, split)
     if key not in _BANKS:
-        n = len(ClipBank(d.bank).files)
-        if n <= d.bank_val_clips:
-            from jaxloc.errors import JaxlocError
-
-            raise JaxlocError(d.bank, f"bank has {n} clips, not more than bank_val_clips={d.bank_val_clips}")
-        cut = n - d.bank_val_clips
-        _BANKS[key] = ClipBank(d.bank, indices=range(cut) if split == "train" else range(cut, n))
+        n = len(ClipBank(root).files)
+        if n <= n_val:
+            raise JaxlocError(root, f"bank has {n} clips, not more than the {n_val} held out for validation")
+        cut = n - n_val
+        _BANKS[key] = ClipBank(root, indices=range(cut) if split == "train" else range(cut, n))
     return _BANKS[key]
+
+
+def _pick_real(d: DataConfig, rng: np.random.Generator) -> bool:
+    return d.real_fraction > 0 and rng.uniform() < d.real_fraction
 
 
 def _bank_pairs(d: DataConfig, n: int, rng: np.random.Generator, split: str = "train"):
     w = np.asarray(d.preset_weights, float)
-    bank = _bank(d, split)
     out = []
     for _ in range(n):
+        bank = _bank(d, split, real=_pick_real(d, rng))
         preset = d.presets[int(rng.choice(len(d.presets), p=w / w.sum()))]
         kind = "stereo" if rng.uniform() < d.stereo_fraction else "motion"
         out.append(bank.pair(rng, kind, preset, d.bank_max_gap))
@@ -252,11 +267,18 @@ def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
     return out
 
 
-def make_windows(cfg: TrainConfig, rng: np.random.Generator, n: int, preset: str | None = None, split: str = "train") -> dict[str, np.ndarray]:
-    """`n` BA training windows from the clip bank (fields of :class:`jaxloc.net._ba_loss.Windows`)."""
+def make_windows(
+    cfg: TrainConfig, rng: np.random.Generator, n: int, preset: str | None = None, split: str = "train", real: bool | None = None
+) -> dict[str, np.ndarray]:
+    """`n` BA training windows (fields of :class:`jaxloc.net._ba_loss.Windows`), each from
+    the real bank with probability ``data.real_fraction`` (`real`: always / never)."""
     d = cfg.data
     presets = (preset,) if preset else d.presets
-    return bank_windows(_bank(d, split), rng, n, cfg.ba, presets, None if preset else d.preset_weights)
+    weights = None if preset else d.preset_weights
+    if real is not None or d.real_fraction <= 0:
+        return bank_windows(_bank(d, split, real=bool(real)), rng, n, cfg.ba, presets, weights)
+    parts = [bank_windows(_bank(d, split, real=_pick_real(d, rng)), rng, 1, cfg.ba, presets, weights) for _ in range(n)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def bank_windows(bank, rng: np.random.Generator, n: int, b: BALossConfig, presets: tuple[str, ...], preset_weights=None) -> dict[str, np.ndarray]:
@@ -301,14 +323,15 @@ def _warm_start(rng: np.random.Generator, flow: np.ndarray, valid: np.ndarray, f
     return out.astype(np.float32)
 
 
-def validation_pairs(cfg: DataConfig, n: int, preset: str, seed: int = 10_000):
+def validation_pairs(cfg: DataConfig, n: int, preset: str, seed: int = 10_000, real: bool = False):
     """`n` held-out pairs (half stereo, half motion) of `preset`, fixed seeds ``seed + i``
-    (from the held-out clips of the bank when the data source is "bank")."""
+    (from the held-out clips of the bank when the data source is "bank"; of the real
+    bank with `real`)."""
     out = []
-    if cfg.source == "bank":
+    if cfg.source == "bank" or real:
         for i in range(n):
-            rng = np.random.default_rng([seed, PRESETS.index(preset), i])
-            out.append(_bank(cfg, "val").pair(rng, KINDS[i % 2], preset, cfg.bank_max_gap))
+            rng = np.random.default_rng([seed, PRESETS.index(preset), i, int(real)])
+            out.append(_bank(cfg, "val", real=real).pair(rng, KINDS[i % 2], preset, cfg.bank_max_gap))
         return out
     for i in range(n):
         rng = np.random.default_rng([seed, PRESETS.index(preset), i])
@@ -436,7 +459,7 @@ def validation_windows(cfg: TrainConfig, preset: str, seed: int = 10_000):
     if cfg.ba.weight <= 0 or cfg.ba.val_windows <= 0:
         return None
     rng = np.random.default_rng([seed, PRESETS.index(preset), 7])
-    return _to_windows(make_windows(cfg, rng, cfg.ba.val_windows, preset, split="val"))
+    return _to_windows(make_windows(cfg, rng, cfg.ba.val_windows, preset, split="val", real=False))
 
 
 def _validate(model, cfg: TrainConfig, val: dict[str, list], val_windows: dict | None = None) -> dict[str, float]:
@@ -511,6 +534,8 @@ def train(
     step_fn = make_train_step(cfg, optim)
     vcfg = cfg.data
     val = {p: validation_pairs(vcfg, cfg.val_pairs, p) for p in ("clear", "heavy_rain")}
+    if vcfg.real_fraction > 0:  # the real bank's held-out clips, scored beside the city's
+        val.update({f"real_{p}": validation_pairs(vcfg, cfg.val_pairs, p, real=True) for p in ("clear", "heavy_rain")})
     val_windows = {p: validation_windows(cfg, p) for p in ("clear", "heavy_rain")}
     log = open(out / "log.jsonl", "a", encoding="utf-8")
     prefetch = _Prefetch(cfg, start, cfg.steps)
@@ -539,6 +564,8 @@ def train(
                 log.write(json.dumps({"kind": "val", **v}) + "\n")
                 log.flush()
                 score = v["val_clear_epe"] + v["val_heavy_rain_epe"]
+                if "val_real_clear_epe" in v:
+                    score += v["val_real_clear_epe"] + v["val_real_heavy_rain_epe"]
                 if "val_clear_ba_pose_t" in v:  # BA training: the pose error counts too
                     score += cfg.ba.val_pose_weight * (v["val_clear_ba_pose_t"] + v["val_heavy_rain_ba_pose_t"]) / 2
                 if score < best["val_epe"]:

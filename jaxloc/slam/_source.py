@@ -205,9 +205,10 @@ def _digest(img: np.ndarray) -> bytes:
     return hashlib.blake2b(np.ascontiguousarray(img).tobytes(), digest_size=16).digest()
 
 
-def _classical_edges_host(cfg, src: np.ndarray, dst_left: np.ndarray, dst_right: np.ndarray, is_stereo: np.ndarray):
+def _classical_edges_host(cfg, src, dst_left, dst_right, is_stereo):
     from jaxloc import classical
 
+    src, dst_left, dst_right, is_stereo = (np.asarray(a) for a in (src, dst_left, dst_right, is_stereo))
     E, H, W = src.shape
     h, w = H // 8, W // 8
     target = np.zeros((E, h, w, 2), np.float32)

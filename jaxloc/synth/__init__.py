@@ -18,7 +18,7 @@ from jaxloc.synth._render import (
     StereoFrames as StereoFrames,
     render_stereo as render_stereo,
 )
-from jaxloc.synth._bank import BankPair as BankPair, BankWindow as BankWindow, ClipBank as ClipBank, render_bank as render_bank
+from jaxloc.synth._bank import BankPair as BankPair, BankWindow as BankWindow, ClipBank as ClipBank, render_bank as render_bank, write_clip as write_clip
 from jaxloc.synth._sampler import Clip as Clip, ClipSampler as ClipSampler, SamplerConfig as SamplerConfig, gt_flow as gt_flow
 from jaxloc.synth._traffic import MAX_VEHICLES as MAX_VEHICLES, Traffic as Traffic, plan_traffic as plan_traffic
 from jaxloc.synth._route import (
@@ -37,4 +37,4 @@ from jaxloc.synth._sequence import (
     rig_from_config as rig_from_config,
     write_synth_sequence as write_synth_sequence,
 )
-from jaxloc.synth._weather import preset_names as preset_names
+from jaxloc.synth._weather import apply_weather as apply_weather, preset_config as preset_config, preset_names as preset_names

@@ -29,7 +29,7 @@ from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_bytes
 from jaxloc.synth._sampler import Clip, ClipSampler, SamplerConfig, gt_flow
 
-__all__ = ["render_bank", "ClipBank", "BankPair", "BankWindow"]
+__all__ = ["render_bank", "write_clip", "ClipBank", "BankPair", "BankWindow"]
 
 _KEYS = ("images", "T_world_cam", "invdepth", "valid", "intrinsics", "baseline", "dynamic_id", "T_world_obj", "times", "frame_index", "facing")
 
@@ -63,16 +63,36 @@ def render_bank(
     todo = [i for i in range(n_clips) if not _clip_path(root, i).is_file()]
     for i in tqdm(todo, disable=not progress, desc="bank", file=sys.stderr, dynamic_ncols=True):
         c = sampler.sample(i)
-        buf = io.BytesIO()
-        np.savez_compressed(
-            buf,
-            images=np.round(np.clip(c.images, 0, 1) * 255).astype(np.uint8),
-            T_world_cam=c.T_world_cam, invdepth=c.invdepth, valid=c.valid, intrinsics=c.intrinsics,
-            baseline=np.float32(c.baseline), dynamic_id=c.dynamic_id.astype(np.int8), T_world_obj=c.T_world_obj,
+        write_clip(
+            root, i, images=c.images, T_world_cam=c.T_world_cam, invdepth=c.invdepth, valid=c.valid,
+            intrinsics=c.intrinsics, baseline=c.baseline, dynamic_id=c.dynamic_id, T_world_obj=c.T_world_obj,
             times=c.times, frame_index=c.frame_index, facing=c.facing,
-        )
-        atomic_write_bytes(_clip_path(root, i), buf.getvalue())
+        )  # fmt: skip
     return root
+
+
+def write_clip(root: str | os.PathLike, index: int, *, images, T_world_cam, invdepth, valid, intrinsics, baseline,
+               dynamic_id, T_world_obj, times, frame_index, facing) -> pathlib.Path:  # fmt: skip
+    """Write clip `index` of a bank (atomically): F frames of a rectified stereo rig.
+
+    `images` (F, 2, H, W) in [0, 1] (stored as 8 bit), `T_world_cam` (F, 4, 4),
+    `invdepth` (F, H, W) 1/m and `valid` (F, H, W) where it holds, `intrinsics` (4,) fx
+    fy cx cy, `baseline` m, `dynamic_id` (F, H, W) (-1 static, else a moving object's
+    slot in `T_world_obj` (F, M, 4, 4)), `times` (F,) s, `frame_index` (F,) the frames'
+    numbers in their sequence, `facing` (F,) sun facing in [0, 1] (weather flare).
+    Rendered and real clips (``train/make_real_bank.py``) share this format.
+    """
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf,
+        images=np.round(np.clip(images, 0, 1) * 255).astype(np.uint8),
+        T_world_cam=T_world_cam, invdepth=invdepth, valid=valid, intrinsics=intrinsics,
+        baseline=np.float32(baseline), dynamic_id=np.asarray(dynamic_id).astype(np.int8), T_world_obj=T_world_obj,
+        times=times, frame_index=frame_index, facing=facing,
+    )  # fmt: skip
+    path = _clip_path(pathlib.Path(root), index)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
 
 
 class BankPair:

@@ -1,0 +1,29 @@
+# MDS with classical correspondences: OpenCV SGBM on the stereo edge and DIS flow on the
+# temporal edges, consistency-checked, on the same 1/8 grid, through the same windowed BA.
+# A CPU method for real data, and the reference the learned network must beat.
+# DIS does not flag its wrong matches (a road match can pass the forward-backward check
+# 14 px off), so BA reweights by the residual (robust_px), tracking runs 4 rounds of one
+# (free) revision each, and the keyframe decision uses the flow the tracked pose induces.
+name: MDS (classical)
+source: classical
+height: 96
+width: 320
+chunk: 32
+frontend:
+  buffer_size: 8
+  edge_radius: 2
+  update_iters: 3
+  ba_steps: 2
+  track_iters: 1
+  track_ba_steps: 3
+  track_rounds: 4
+  cull_threshold: 2.4
+  flow_ref_width: 640
+  prediction_init: turns
+  motion_filter: induced
+  robust_px: 0.3
+grp:
+  enabled: false
+heuristics:
+  enabled: false
+  fixed_threshold: 2.4
