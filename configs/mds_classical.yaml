@@ -11,7 +11,7 @@ width: 320
 chunk: 32
 frontend:
   buffer_size: 8
-  edge_radius: 2
+  edge_radius: 1  # DIS matches fail over two keyframes at 10 Hz driving (KITTI: 0.39 m vs 0.47 m)
   update_iters: 3
   ba_steps: 2
   track_iters: 1

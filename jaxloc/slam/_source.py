@@ -214,18 +214,25 @@ def _classical_edges_host(cfg, src, dst_left, dst_right, is_stereo):
     target = np.zeros((E, h, w, 2), np.float32)
     conf = np.zeros((E, h, w), np.float32)
     for e in range(E):
-        stereo = bool(is_stereo[e])
-        dst = dst_right[e] if stereo else dst_left[e]
+        key_l, key_r = _digest(src[e]), _digest(dst_right[e])
+        # the source frame's left-right-checked disparity (its stereo edge, and the mask
+        # of its temporal edges)
+        stereo = lambda a=src[e], b=dst_right[e]: classical.stereo_disparity(a, b, cfg)  # noqa: E731
+        disp, ok_st = _CACHE.get(("stereo", cfg, key_l, key_r), stereo)
+        if bool(is_stereo[e]):
+            pooled = lambda: classical.block_targets(np.stack([-disp, np.zeros_like(disp)], -1), ok_st, cfg.min_valid_frac)  # noqa: E731
+            target[e], conf[e] = _CACHE.get(("stereo8", cfg, key_l, key_r), pooled)
+            continue
 
-        def compute(a=src[e], b=dst, stereo=stereo):
-            if stereo:
-                disp, ok = classical.stereo_disparity(a, b, cfg)
-                d2 = np.stack([-disp, np.zeros_like(disp)], -1)
-            else:
-                d2, ok = classical.dense_flow(a, b, cfg)
-            return classical.block_targets(d2, ok, cfg.min_valid_frac)
+        # A temporal match counts where the source pixel also has a checked disparity:
+        # BA moves a pose by a cell's flow through that cell's depth, and a cell without
+        # one (sky, a lens drop that differs between the cameras, a one-camera occlusion)
+        # only has the keyframe's mean depth — its flow, however consistent, is an outlier.
+        def temporal(a=src[e], b=dst_left[e], ok_st=ok_st):
+            flow, ok = classical.dense_flow(a, b, cfg)
+            return classical.block_targets(flow, ok & ok_st, cfg.min_valid_frac)
 
-        target[e], conf[e] = _CACHE.get((stereo, cfg, _digest(src[e]), _digest(dst)), compute)
+        target[e], conf[e] = _CACHE.get(("flow8", cfg, key_l, key_r, _digest(dst_left[e])), temporal)
     return target, conf
 
 
