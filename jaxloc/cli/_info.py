@@ -19,7 +19,7 @@ def add_parser(subparsers) -> None:
         description="Print a stereo sequence's format, frame count, resolution, intrinsics, baseline, "
         "duration and ground-truth path length.",
     )
-    p.add_argument("seq_dir", metavar="SEQ_DIR", help="KITTI-layout folder, RobotCar traversal or EuRoC sequence")
+    p.add_argument("seq_dir", metavar="SEQ_DIR", help="KITTI-layout folder, RobotCar traversal, EuRoC sequence or ROS bag")
     p.add_argument("--format", choices=FORMATS, default=None, help="force a loader instead of detecting it")
     p.add_argument("--start", type=int, default=0, help="first frame (default 0)")
     p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
@@ -28,6 +28,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--scale", type=float, default=None, help="working resolution as a factor of the native one")
     p.add_argument("--multiple-of", type=int, default=1, help="crop the working size to a multiple of this")
     p.add_argument("--models-dir", default=None, help="RobotCar: the SDK's camera models folder")
+    from jaxloc.cli._bag import add_bag_arguments
+
+    add_bag_arguments(p)
     p.add_argument("--check", action="store_true", help="decode every frame (finds corrupt or missing images)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
@@ -47,7 +50,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    options = {}
+    from jaxloc.cli._bag import bag_options
+
+    options = bag_options(args, args.format)
     if args.models_dir is not None:
         options["models_dir"] = args.models_dir
     seq = open_sequence(

@@ -16,7 +16,7 @@ def add_parser(subparsers) -> None:
         description="Run a method (configs/mds*.yaml) on a sequence; writes trajectory.tum, frames.csv, "
         "metrics.json, trajectory.png (and trajectory.geojson with a route) to --out.",
     )
-    p.add_argument("seq_dir", metavar="SEQ_DIR")
+    p.add_argument("seq_dir", metavar="SEQ_DIR", help="sequence folder (KITTI layout, RobotCar, EuRoC) or ROS bag")
     p.add_argument("--config", required=True, help="method YAML, e.g. configs/mds_cgrp_h.yaml")
     p.add_argument("--route", default=None, help="route file (GeoJSON, GPX, OSRM JSON, CSV); default: the sequence's")
     p.add_argument("--route-fallback", action="store_true", help="a route that does not fit: warn and run as MDS")
@@ -27,6 +27,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from jaxloc.cli._bag import add_bag_arguments
+
+    add_bag_arguments(p)
 
 
 def _latlon(text: str):
@@ -40,6 +43,7 @@ def _latlon(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from jaxloc.cli._bag import bag_options
     from jaxloc.data import SequenceWarning
     from jaxloc.slam import load_method_config
     from jaxloc.slam._run import open_for_method, resolve_route, run_method
@@ -48,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", SequenceWarning)
         warnings.simplefilter("always", UserWarning)
         cfg = load_method_config(args.config, args.set)
-        seq = open_for_method(args.seq_dir, cfg, start=args.start, stride=args.stride, max_frames=args.max_frames)
+        seq = open_for_method(
+            args.seq_dir, cfg, start=args.start, stride=args.stride, max_frames=args.max_frames, **bag_options(args)
+        )
         start = _latlon(args.start_latlon) if args.start_latlon else None
         loaded = resolve_route(seq, cfg, args.route, args.route_fallback, start)
     for w in caught:

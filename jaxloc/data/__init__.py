@@ -1,9 +1,11 @@
-"""Stereo sequences and dataset loaders (KITTI layout = jaxloc's format, RobotCar, EuRoC).
+"""Stereo sequences and dataset loaders (KITTI layout = jaxloc's format, RobotCar, EuRoC,
+ROS 1 / ROS 2 bags).
 
 `open_sequence(path, **options)` detects the layout and returns a lazily read
 :class:`StereoSequence`; `SequenceWriter` / `write_sequence_dir` write jaxloc's format.
 """
 
+from jaxloc.data._calib import StereoCalibration as StereoCalibration, read_stereo_calibration as read_stereo_calibration
 from jaxloc.data._common import SequenceWarning as SequenceWarning
 from jaxloc.data._detect import FORMATS as FORMATS, detect_format as detect_format, open_sequence as open_sequence
 from jaxloc.data._sequence import (

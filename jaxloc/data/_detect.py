@@ -10,7 +10,7 @@ from jaxloc.errors import JaxlocError
 
 __all__ = ["detect_format", "open_sequence", "FORMATS"]
 
-FORMATS = ("kitti", "robotcar", "euroc")
+FORMATS = ("kitti", "robotcar", "euroc", "rosbag")
 
 
 def _is_euroc_mav(d: pathlib.Path) -> bool:
@@ -27,7 +27,8 @@ def euroc_mav_dir(root: pathlib.Path) -> pathlib.Path | None:
 
 
 def detect_format(path: str | os.PathLike) -> str:
-    """``"kitti"``, ``"robotcar"`` or ``"euroc"`` for a sequence folder.
+    """``"kitti"``, ``"robotcar"``, ``"euroc"`` for a sequence folder; ``"rosbag"`` for a
+    ROS 1 ``.bag``, a ROS 2 ``.db3`` / ``.mcap`` file or a ROS 2 bag folder (``metadata.yaml``).
 
     Raises :class:`JaxlocError` for a missing path, a file, an empty folder or a
     layout none of the loaders knows.
@@ -35,8 +36,12 @@ def detect_format(path: str | os.PathLike) -> str:
     root = pathlib.Path(path)
     if not root.exists():
         raise JaxlocError(root, "no such file or directory")
+    from jaxloc.data._rosbag import is_rosbag
+
+    if is_rosbag(root):
+        return "rosbag"
     if not root.is_dir():
-        raise JaxlocError(root, "not a directory (expected a stereo sequence folder)")
+        raise JaxlocError(root, "not a directory (expected a stereo sequence folder or a ROS bag: .bag, .db3, .mcap)")
     try:
         entries = sorted(p.name for p in root.iterdir() if not p.name.startswith("."))
     except OSError as e:
@@ -73,14 +78,16 @@ def open_sequence(
 
     **Arguments:**
 
-    - `path`: a KITTI-layout folder (jaxloc's own format), a RobotCar traversal or an
-      EuRoC sequence (the folder holding ``mav0``, or ``mav0`` itself).
-    - `format`: force a loader (``"kitti"``, ``"robotcar"``, ``"euroc"``); default: detect.
+    - `path`: a KITTI-layout folder (jaxloc's own format), a RobotCar traversal, an
+      EuRoC sequence (the folder holding ``mav0``, or ``mav0`` itself) or a ROS bag.
+    - `format`: force a loader (``"kitti"``, ``"robotcar"``, ``"euroc"``, ``"rosbag"``); default: detect.
     - `start`, `stride`, `max_frames`, `size` (height, width), `scale`, `multiple_of`:
       frame selection and working resolution, see :class:`StereoSequence`.
     - `loader_options`: passed to the loader: KITTI ``cameras=(0, 1)``; RobotCar
       ``models_dir``, ``extrinsics_dir``, ``pair="wide"|"narrow"``, ``gt="auto"|"ins"|"rtk"|None``;
-      EuRoC ``rectify_alpha=0.0``, ``gt="auto"|"csv"|"tum"|None``.
+      EuRoC ``rectify_alpha=0.0``, ``gt="auto"|"csv"|"tum"|None``; ROS bag ``calib`` (Kalibr /
+      ORB-SLAM3 YAML, required), ``left``, ``right`` (image topics), ``gt_topic``,
+      ``sync_tolerance_s``, ``rectify_alpha``.
     """
     fmt = format or detect_format(path)
     if fmt == "kitti":
@@ -89,9 +96,11 @@ def open_sequence(
         from jaxloc.data._robotcar import open_robotcar as opener
     elif fmt == "euroc":
         from jaxloc.data._euroc import open_euroc as opener
+    elif fmt == "rosbag":
+        from jaxloc.data._rosbag import open_rosbag as opener
     else:
         raise JaxlocError(os.fspath(path), f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    if not pathlib.Path(path).is_dir():
+    if fmt != "rosbag" and not pathlib.Path(path).is_dir():
         detect_format(path)  # same errors for a forced format
     source = opener(pathlib.Path(path), **loader_options)
     return StereoSequence(

@@ -1,6 +1,6 @@
 """`StereoSequence`: a lazily read, rectified stereo sequence at a working resolution.
 
-Loaders (``_kitti``, ``_robotcar``, ``_euroc``) turn a dataset folder into a
+Loaders (``_kitti``, ``_robotcar``, ``_euroc``, ``_rosbag``) turn a dataset folder (or bag) into a
 :class:`SequenceSource` (native-resolution reader, timestamps, rig, GT); a
 :class:`StereoSequence` selects frames from it (start, stride, max frames), resizes to
 the working resolution and streams fixed-size chunks for ``lax.scan``. Nothing but the
@@ -33,7 +33,7 @@ class SequenceSource:
 
     **Fields:**
 
-    - `format`: ``"kitti"``, ``"robotcar"`` or ``"euroc"``.
+    - `format`: ``"kitti"``, ``"robotcar"``, ``"euroc"`` or ``"rosbag"``.
     - `path`: the folder that was opened.
     - `times`: (M,) float64 seconds, strictly increasing.
     - `rig`: the rectified rig at native resolution.
