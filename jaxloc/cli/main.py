@@ -23,6 +23,7 @@ _COMMANDS: dict[str, str] = {
     "blur": "jaxloc.cli._blur",
     "train": "jaxloc.cli._train",
     "run": "jaxloc.cli._run",
+    "route": "jaxloc.cli._route",
     "eval": "jaxloc.cli._eval",
     "sweep": "jaxloc.cli._sweep",
     "demo": "jaxloc.cli._demo",
