@@ -165,3 +165,51 @@ def test_run_errors_are_one_line(seq_dir, tmp_path, capsys):
     assert main(["run", str(seq_dir), "--config", str(cfg), "--route", str(far), "--max-frames", "5"]) == 2
     e = capsys.readouterr().err
     assert e.startswith(f"jaxloc: error: {far}") and len(e.strip().splitlines()) == 1
+
+
+def _rrd_rows(path: pathlib.Path) -> tuple[dict, dict]:
+    """{entity path: temporal row count} and {entity path: last temporal chunk's record
+    batch}, read back with Rerun's own chunk reader."""
+    import rerun as rr
+
+    rows: dict = {}
+    batches: dict = {}
+    for ch in rr.chunk.RrdReader(path).stream():
+        key = ch.entity_path.lstrip("/")
+        if ch.is_static:
+            rows.setdefault(key, 0)
+            continue
+        rows[key] = rows.get(key, 0) + ch.num_rows
+        batches.setdefault(key, []).append(ch.to_record_batch())
+    return rows, batches
+
+
+def test_run_logs_a_rerun_recording(seq_dir, tmp_path, capsys):
+    rr = pytest.importorskip("rerun", reason="the Rerun log needs jaxloc[viz] (rerun-sdk)")
+    if not hasattr(rr, "chunk"):
+        pytest.skip("reading an .rrd back needs rerun-sdk with rerun.chunk (>= 0.46)")
+    cfg = _config(tmp_path, "grp", grp=True, threshold=1.2)  # the GRP test's config: compiled once
+    out, rrd = tmp_path / "out", tmp_path / "run.rrd"
+    assert main(["run", str(seq_dir), "--config", str(cfg), "--out", str(out), "--no-progress", "--rerun", str(rrd)]) == 0
+    rows, batches = _rrd_rows(rrd)
+    frames = np.genfromtxt(out / "frames.csv", delimiter=",", names=True)
+    chunks = -(-N // 20)  # chunk: 20 in the config
+    print({k: v for k, v in sorted(rows.items())})
+    from jaxloc.viz import ENTITY_PATHS
+
+    assert set(ENTITY_PATHS) <= set(rows)
+    for k in ("world/camera", "world/camera/image", "world/estimate", "world/ground_truth", "plots/confidence",
+              "plots/threshold", "plots/flow", "flags/keyframe", "flags/used_grp", "flags/replaced"):  # fmt: skip
+        assert rows[k] == N, k
+    assert rows["world/route"] == 0  # static only
+    assert rows["world/keyframes"] == rows["world/keyframe_depth"] == chunks
+    assert rows["events"] == int(frames["used_grp"].sum() + frames["replaced"].sum()) > 0
+    conf = np.concatenate([b.column("Scalars:scalars").to_numpy(zero_copy_only=False) for b in batches["plots/confidence"]])
+    np.testing.assert_allclose(np.concatenate(conf), frames["confidence"], rtol=1e-5, atol=1e-6)
+    grp = np.concatenate([np.concatenate(b.column("Scalars:scalars").to_numpy(zero_copy_only=False)) for b in batches["flags/used_grp"]])
+    np.testing.assert_array_equal(grp > 0.5, frames["used_grp"] > 0)
+    last = batches["world/camera"][-1].column("Transform3D:translation").to_pylist()[-1][0]
+    np.testing.assert_allclose(last, read_tum(out / "trajectory.tum").positions[-1], atol=1e-5)
+    # depth points sit in front of their keyframe: inside the drive's neighbourhood
+    pts = np.asarray(batches["world/keyframe_depth"][-1].column("Points3D:positions").to_pylist()[-1])
+    assert len(pts) > 50 and np.isfinite(pts).all()

@@ -8,6 +8,8 @@ import pathlib
 import sys
 import warnings
 
+import numpy as np
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -27,6 +29,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--rerun", default=None, metavar="FILE.rrd", help="log the run to a Rerun recording (jaxloc[viz])")
+    p.add_argument("--rerun-spawn", action="store_true", help="log the run to a Rerun viewer started for it")
     from jaxloc.cli._bag import add_bag_arguments
 
     add_bag_arguments(p)
@@ -70,7 +74,22 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.update(n - bar.n)
 
-    metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress)
+    viewer = None
+    if args.rerun or args.rerun_spawn:
+        from jaxloc.viz import RerunLog
+
+        if args.rerun and not args.rerun.endswith(".rrd"):
+            from jaxloc.errors import JaxlocError
+
+            raise JaxlocError(args.rerun, "a Rerun recording file must end in .rrd")
+        route_xz = None if loaded is None else np.asarray(loaded.route.points)[: int(loaded.route.count)]
+        name = f"{cfg.name} on {pathlib.Path(args.seq_dir).name}"
+        viewer = RerunLog(seq, path=args.rerun, spawn=args.rerun_spawn, route_xz=route_xz, name=name)
+    try:
+        metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress, viewer=viewer)
+    finally:
+        if viewer is not None:
+            viewer.close()
     if bar is not None:
         bar.close()
     summary = {k: metrics[k] for k in ("method", "frames", "keyframes", "ms_per_frame", "compile_s") if k in metrics}

@@ -1,7 +1,9 @@
 """Per-sequence figures of an evaluation.
 
 - ``<seq>_trajectories.png``: ground truth, every method's estimate (Sim3-aligned to
-  the GT, as the ATE sees it) and the route, on the ground plane x-z (m).
+  the GT, as the ATE sees it) and the route, on the ground plane x-z (m), framed on the
+  drive, GRP / route-prior frames marked; below, each estimate's error along the path
+  (:func:`jaxloc.viz.trajectory_figure`).
 - ``<seq>_timeline.png``: per pipeline method, the frame confidence, the keyframe
   threshold and the mean flow (1/8 px) over time, the low-confidence mode shaded and
   keyframes ticked.
@@ -9,22 +11,12 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
 import warnings
 
 import numpy as np
 
 __all__ = ["plot_sequence"]
-
-
-def _savefig(fig, path: pathlib.Path) -> None:
-    import matplotlib.pyplot as plt
-
-    tmp = path.with_name(".tmp-" + path.name)
-    fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _aligned_xyz(gt, est) -> np.ndarray:
@@ -47,6 +39,7 @@ def plot_sequence(seq_name: str, seq_path, rows: list[dict], out_dir) -> list[pa
 
     from jaxloc.data import Trajectory, open_sequence, read_tum
     from jaxloc.evaluate._runs import _route_for
+    from jaxloc.viz import Track, save_figure, trajectory_figure
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,30 +48,25 @@ def plot_sequence(seq_name: str, seq_path, rows: list[dict], out_dir) -> list[pa
         seq = open_sequence(seq_path)
     gt = Trajectory.from_matrices(seq.times, seq.poses) if seq.poses is not None else None
     loaded = _route_for(seq, None)
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    route_xz = None
     if loaded is not None:
         r = loaded.route
-        pts = np.asarray(r.points)[: int(r.count)]
-        ax.plot(pts[:, 0], pts[:, 1], color="0.75", lw=4, label="route", zorder=1)
-    if gt is not None:
-        g = np.asarray(gt.positions)
-        ax.plot(g[:, 0], g[:, 2], "k-", lw=1.8, label="ground truth", zorder=3)
+        route_xz = np.asarray(r.points)[: int(r.count)]
+    g = np.asarray(gt.positions) if gt is not None else None
+    tracks = []
     for r in rows:
-        tum = pathlib.Path(r["run_dir"]) / "trajectory.tum"
+        run_dir = pathlib.Path(r["run_dir"])
+        tum = run_dir / "trajectory.tum"
         if not tum.is_file():
             continue
         est = read_tum(tum)
         xyz = _aligned_xyz(gt, est) if gt is not None and len(est.timestamps) >= 3 else np.asarray(est.positions)
         label = r["method"] + (f" {r['threshold']:g}" if r.get("threshold") is not None and _multi(rows, r["method"]) else "")
-        ax.plot(xyz[:, 0], xyz[:, 2], "-", lw=1.1, label=label, zorder=4)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{seq_name}: estimates Sim3-aligned to GT")
-    fig.tight_layout()
+        flags = _flags(run_dir / "frames.csv", len(xyz))
+        tracks.append(Track(label, xyz, *flags))
+    fig = trajectory_figure(tracks, g, route_xz, f"{seq_name}: estimates Sim3-aligned to GT", error_label="position error (m, Sim3-aligned)")
     paths = [out / f"{seq_name}_trajectories.png"]
-    _savefig(fig, paths[0])
+    save_figure(fig, paths[0])
 
     timelines = [r for r in rows if (pathlib.Path(r["run_dir"]) / "frames.csv").is_file()]
     if timelines:
@@ -105,8 +93,18 @@ def plot_sequence(seq_name: str, seq_path, rows: list[dict], out_dir) -> list[pa
         fig.suptitle(f"{seq_name}: confidence, threshold, mode and keyframes")
         fig.tight_layout()
         paths.append(out / f"{seq_name}_timeline.png")
-        _savefig(fig, paths[-1])
+        save_figure(fig, paths[-1])
     return paths
+
+
+def _flags(frames_csv: pathlib.Path, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(used_grp, replaced) per frame from a run's frames.csv, or Nones."""
+    if not frames_csv.is_file():
+        return None, None
+    f = np.atleast_1d(np.genfromtxt(frames_csv, delimiter=",", names=True))
+    if len(f) != n:
+        return None, None
+    return f["used_grp"] > 0, f["replaced"] > 0
 
 
 def _multi(rows, method) -> bool:

@@ -164,13 +164,15 @@ def run_sequence(
     params: MethodParams | None = None,
     pipe: Pipeline | None = None,
     on_chunk: Callable[[np.ndarray, dict[str, np.ndarray]], None] | None = None,
+    on_state: Callable[[State, int], None] | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> RunResult:
     """Run the method over a :class:`jaxloc.data.StereoSequence` at the config's resolution.
 
     `seq` must already be opened at (cfg.height, cfg.width). `on_chunk(times, outputs)`
-    receives each chunk's present frames as soon as they are computed; `progress(n)` the
-    number of frames done.
+    receives each chunk's present frames as soon as they are computed; `on_state(state,
+    n)` the state after each chunk (n frames done; for viewers: the keyframe window);
+    `progress(n)` the number of frames done.
     """
     if (seq.height, seq.width) != (cfg.height, cfg.width):
         raise JaxlocError(seq.path, f"sequence opened at {seq.height}x{seq.width}, config wants {cfg.height}x{cfg.width}")
@@ -204,6 +206,8 @@ def run_sequence(
         done += int(keep.sum())
         if on_chunk is not None:
             on_chunk(t, o)
+        if on_state is not None:
+            on_state(state, done)
         if progress is not None:
             progress(done)
     # The first call compiles (unless cached); its run time is estimated by the others.

@@ -87,28 +87,12 @@ def _tum_rows(times: np.ndarray, wxyz_xyz: np.ndarray) -> str:
     )
 
 
-def _plot(path: pathlib.Path, est: np.ndarray, gt: np.ndarray | None, route_xz: np.ndarray | None, title: str) -> None:
-    import matplotlib
+def _plot(path: pathlib.Path, est: np.ndarray, gt: np.ndarray | None, route_xz: np.ndarray | None, title: str, outputs: dict) -> None:
+    """trajectory.png: the drive framed, the error along it, GRP / route-prior frames marked."""
+    from jaxloc.viz import Track, save_figure, trajectory_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    if route_xz is not None:
-        ax.plot(route_xz[:, 0], route_xz[:, 1], color="0.7", lw=3, label="route (GRP)")
-    if gt is not None:
-        ax.plot(gt[:, 0], gt[:, 2], "k-", lw=1.5, label="ground truth")
-    ax.plot(est[:, 0], est[:, 2], "-", color="tab:red", lw=1.2, label="estimate")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best")
-    ax.set_title(title)
-    fig.tight_layout()
-    tmp = path.with_name(".tmp-" + path.name)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    track = Track("estimate", est, used_grp=outputs.get("used_grp"), replaced=outputs.get("replaced"))
+    save_figure(trajectory_figure([track], gt, route_xz, title, error_label="position error (m, unaligned)"), path)
 
 
 def run_method(
@@ -120,9 +104,12 @@ def run_method(
     config_path: str | None = None,
     progress: Callable[[int], None] | None = None,
     pipe=None,
+    viewer=None,
 ) -> dict:
     """Run `cfg` on `seq` (opened with :func:`open_for_method`) and write all outputs.
 
+    `viewer`: an object with ``on_chunk(times, outputs)`` and ``on_state(state, n)``
+    (e.g. :class:`jaxloc.viz.RerunLog`), fed on the host as the run goes.
     Returns the metrics dict (also written to ``metrics.json``).
     """
     out = pathlib.Path(out_dir)
@@ -136,12 +123,15 @@ def run_method(
             f.write(_tum_rows(times, o["T_world_cam"]))
             f.flush()
             os.fsync(f.fileno())
+            if viewer is not None:
+                viewer.on_chunk(times, o)
 
-        result: RunResult = run_sequence(seq, cfg, route, on_chunk=on_chunk, progress=progress, pipe=pipe)
+        on_state = viewer.on_state if viewer is not None else None
+        result: RunResult = run_sequence(seq, cfg, route, on_chunk=on_chunk, on_state=on_state, progress=progress, pipe=pipe)
     wall = time.perf_counter() - t_start
     partial.unlink(missing_ok=True)
     metrics = write_outputs(seq, cfg, out, result, loaded_route, config_path=config_path, wall_s=wall)
-    est = np.asarray(result.poses[:, :3, 3])
+    est = np.asarray(result.poses[:, :3, 3], np.float64)
     route_xz = None
     if loaded_route is not None:
         r = loaded_route.route
@@ -150,7 +140,7 @@ def run_method(
     if "ate_m" in metrics:
         title += f"  (ATE {metrics['ate_m']:.2f} m)"
     gt_xyz = None if seq.poses is None else np.asarray(seq.poses[:, :3, 3])
-    _plot(out / "trajectory.png", est, gt_xyz, route_xz, title)
+    _plot(out / "trajectory.png", est, gt_xyz, route_xz, title, result.outputs)
     return metrics
 
 
