@@ -25,6 +25,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--config", default=None, help="a configs/synth_*.yaml file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value, e.g. drive.fps=10")
     p.add_argument("--route-variant", choices=("main", "alt"), default="main", help="alt: another route in the same city")
+    p.add_argument(
+        "--route-source", choices=("centreline", "routed"), default="centreline",
+        help="route.geojson: the drive's road centreline, or routed on map.osm from start to goal (jaxloc[osm])",
+    )
     p.add_argument("--no-moving-objects", action="store_true", help="no lead or oncoming vehicles")
     p.add_argument("--preview", action="store_true", help="also write preview.png")
     p.add_argument("--overwrite", action="store_true", help="replace a sequence already in OUT_DIR")
@@ -52,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     out = write_synth_sequence(
         args.out_dir, cfg, args.preset, args.frames, args.seed, route_variant=args.route_variant, preview=args.preview,
         progress=not args.no_progress and sys.stderr.isatty(), overwrite=args.overwrite,
+        route_source=args.route_source,
     )
     print(f"wrote {args.frames} frames to {out}")
     return 0

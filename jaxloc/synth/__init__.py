@@ -29,7 +29,9 @@ from jaxloc.synth._route import (
     write_route_geojson as write_route_geojson,
     write_route_gpx as write_route_gpx,
 )
+from jaxloc.synth._osm import cross_track_m as cross_track_m, routed_route as routed_route, write_city_osm as write_city_osm
 from jaxloc.synth._sequence import (
+    follow_distance_m as follow_distance_m,
     SynthDrive as SynthDrive,
     lighting_for_seed as lighting_for_seed,
     prepare_drive as prepare_drive,

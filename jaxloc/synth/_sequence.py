@@ -3,8 +3,11 @@
 Output folder (DESIGN.md): ``image_0/`` ``image_1/`` (8-bit PNG), ``calib.txt``,
 ``times.txt``, ``poses.txt`` (T_world_cam0, first = identity), ``meta.json``, plus
 ``depth_0/NNNNNN.png`` (16-bit, left z-depth × 256, 0 = sky, as KITTI's depth maps),
-``route.geojson`` and ``route.gpx`` (the road centreline of the driven route) and, on
-request, ``preview.png``. Byte-identical for the same arguments.
+``route.geojson`` and ``route.gpx``, ``map.osm`` (the city's roads as an OpenStreetMap
+extract, :mod:`jaxloc.synth._osm`) and, on request, ``preview.png``. The route is the
+road centreline of the driven route (``route_source="centreline"``) or what
+``jaxloc route map.osm`` returns from the start to the goal (``"routed"``, needs
+``jaxloc[osm]``). Byte-identical for the same arguments.
 """
 
 from __future__ import annotations
@@ -19,12 +22,14 @@ import numpy as np
 
 from jaxloc.config import config_to_dict
 from jaxloc.data import SequenceWriter
+from jaxloc.errors import JaxlocError
 from jaxloc.geometry import Pinhole, StereoRig
 from jaxloc.io import atomic_write_bytes
 from jaxloc.synth._city import City, build_city
 from jaxloc.synth._config import SynthConfig
 from jaxloc.synth._drive import Drive, plan_drive
 from jaxloc.synth._render import DynamicBoxes, Lighting, Scene, render_stereo
+from jaxloc.synth._osm import routed_route, write_city_osm
 from jaxloc.synth._route import map_projection, map_to_lonlat, route_centreline, write_route_geojson, write_route_gpx
 from jaxloc.synth._traffic import Traffic, plan_traffic
 from jaxloc.synth._weather import apply_weather, preset_config, sun_facing
@@ -159,12 +164,20 @@ def write_synth_sequence(
     progress: bool = False,
     overwrite: bool = False,
     batch: int = 8,
+    route_source: str = "centreline",
 ) -> pathlib.Path:
-    """Render and write a synthetic sequence; returns the folder."""
+    """Render and write a synthetic sequence; returns the folder.
+
+    `route_source`: ``"centreline"`` (the drive's road centreline) or ``"routed"``
+    (shortest drivable route on the written ``map.osm``, see the module docstring).
+    """
     preset_config(preset)  # unknown preset: one-line error before any work
+    if route_source not in ("centreline", "routed"):
+        raise JaxlocError("--route-source", f"must be 'centreline' or 'routed', got {route_source!r}")
     sd = prepare_drive(cfg, n_frames, seed, route_variant)
     out = pathlib.Path(out)
     meta = sequence_meta(sd, preset)
+    meta["route"]["source"] = route_source
     T_world_cam = sd.T_world_cam()
     (out / "depth_0").mkdir(parents=True, exist_ok=True)
     keep = {}
@@ -178,8 +191,14 @@ def write_synth_sequence(
                 atomic_write_bytes(out / "depth_0" / f"{i:06d}.png", buf.tobytes())
                 if preview and i in _preview_frames(n_frames):
                     keep[i] = (left[k], depth[k])
-    lonlat = map_to_lonlat(route_centreline(sd.drive), cfg.geo)
-    props = {"source": "jaxloc synth", "seed": int(seed), "route_variant": route_variant, "kind": "road centreline"}
+    write_city_osm(out / "map.osm", sd.city, cfg.geo)
+    props = {"source": "jaxloc synth", "seed": int(seed), "route_variant": route_variant}
+    if route_source == "routed":
+        lonlat, n_via = routed_route(out / "map.osm", sd.drive, cfg.geo, follow_distance_m(cfg))
+        props.update(kind="shortest drivable route on map.osm (jaxloc route)", via_points=n_via)
+    else:
+        lonlat = map_to_lonlat(route_centreline(sd.drive), cfg.geo)
+        props.update(kind="road centreline")
     write_route_geojson(out / "route.geojson", lonlat, props)
     write_route_gpx(out / "route.gpx", lonlat)
     if preview:
@@ -187,6 +206,13 @@ def write_synth_sequence(
 
         write_preview(out / "preview.png", sd, preset, keep)
     return out
+
+
+def follow_distance_m(cfg: SynthConfig) -> float:
+    """Largest distance (m) of the driven path from a route along its streets: the lane
+    centre (half a lane), the lane wander, what a fillet of the turn radius cuts off at
+    a 90° corner (r·(1 − 1/√2)), and 0.25 m for the 0.25 m path sampling."""
+    return 0.5 * cfg.city.lane_width_m + cfg.drive.lane_wander_m + (1.0 - 2**-0.5) * cfg.drive.turn_radius_m + 0.25
 
 
 def _preview_frames(n: int) -> list[int]:
