@@ -165,3 +165,39 @@ def test_bag_errors(kitti_bag, kitti, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2, argv
         assert len(err) == 1 and err[0].startswith("jaxloc: error: ") and msg in err[0], err
+
+
+def test_body_frame_gt_and_rectified_orbslam3(kitti, tmp_path):
+    """GT on a body (IMU) frame moved to the camera with Kalibr's T_cam_imu; an ORB-SLAM3
+    "Rectified" file (Camera1.* and the baseline Stereo.b) used as stored."""
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    n = 3
+    pairs = _kitti_pairs(kitti, n)
+    poses = read_kitti_poses(kitti / "poses.txt").as_matrices()[:n]
+    T_cam_imu = np.eye(4)
+    T_cam_imu[:3, :3] = Rotation.from_euler("zyx", [90, 5, -90], degrees=True).as_matrix()
+    T_cam_imu[:3, 3] = (0.3, -1.1, 0.8)
+    body = poses @ T_cam_imu[None]  # T_world_imu = T_world_cam · T_cam_imu
+    stamps = BASE_NS + np.arange(n, dtype=np.int64) * 100_000_000
+    bag = write_bag(tmp_path / "b", pairs, stamps, poses=body)
+    K, T = _kitti_calib(kitti)
+    h, w = pairs[0][0].shape
+    kal = kalibr_yaml(tmp_path / "k.yaml", K, np.zeros(4), K, np.zeros(4), (w, h), T)
+    y = yaml.safe_load(kal.read_text())
+    y["cam0"]["T_cam_imu"] = T_cam_imu.tolist()
+    kal.write_text(yaml.safe_dump(y))
+    seq = open_sequence(bag, calib=kal, gt_topic="/gt/pose")
+    ref = open_sequence(kitti, max_frames=n)
+    np.testing.assert_allclose(seq.poses, ref.poses, atol=1e-9)
+
+    orb = tmp_path / "rect.yaml"
+    orb.write_text(
+        "%YAML:1.0\nCamera.type: \"Rectified\"\n"
+        + "".join(f"Camera1.{k}: {float(v)!r}\n" for k, v in zip(("fx", "fy", "cx", "cy"), (K[0, 0], K[1, 1], K[0, 2], K[1, 2])))
+        + f"Camera.width: {w}\nCamera.height: {h}\nStereo.b: {float(-T[0, 3])!r}\n"
+    )
+    seq = open_sequence(bag, calib=orb, left="/cam0/image_raw", right="/cam1/image_raw")
+    assert float(seq.rig.baseline) == pytest.approx(float(ref.rig.baseline), rel=1e-6)
+    assert np.array_equal(seq.frame(2)[1], ref.frame(2)[1])
