@@ -77,6 +77,14 @@ def test_ros2_bag_reads_back_frame_exact(kitti, kitti_bag):
     assert np.array_equal(seq.frame(3)[0], ref.frame(3)[0]) and np.array_equal(seq.frame(1)[1], ref.frame(1)[1])
 
 
+def test_info_on_a_bag(kitti_bag, capsys):
+    bag, calib, _, _ = kitti_bag
+    assert main(["info", str(bag), "--calib", str(calib), "--gt-topic", "/gt/pose", "--check", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["format"] == "rosbag" and info["frames"] == N_BAG and info["checked"]
+    assert info["gt"] == f"{bag}#/gt/pose" and info["fps"] == pytest.approx(10.0, rel=1e-3)
+
+
 @pytest.mark.parametrize("kind,compressed", [("mcap", True), ("ros1", False)])
 def test_mcap_and_ros1_bags(kitti, tmp_path, kind, compressed):
     n = 3

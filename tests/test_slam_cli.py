@@ -191,6 +191,7 @@ def test_run_logs_a_rerun_recording(seq_dir, tmp_path, capsys):
     cfg = _config(tmp_path, "grp", grp=True, threshold=1.2)  # the GRP test's config: compiled once
     out, rrd = tmp_path / "out", tmp_path / "run.rrd"
     assert main(["run", str(seq_dir), "--config", str(cfg), "--out", str(out), "--no-progress", "--rerun", str(rrd)]) == 0
+    assert not rrd.with_name(rrd.name + ".partial").exists()
     rows, batches = _rrd_rows(rrd)
     frames = np.genfromtxt(out / "frames.csv", delimiter=",", names=True)
     chunks = -(-N // 20)  # chunk: 20 in the config

@@ -87,9 +87,12 @@ def run(args: argparse.Namespace) -> int:
         viewer = RerunLog(seq, path=args.rerun, spawn=args.rerun_spawn, route_xz=route_xz, name=name)
     try:
         metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress, viewer=viewer)
-    finally:
+    except BaseException:
         if viewer is not None:
-            viewer.close()
+            viewer.close(complete=False)  # what was logged stays in FILE.rrd.partial
+        raise
+    if viewer is not None:
+        viewer.close()
     if bar is not None:
         bar.close()
     summary = {k: metrics[k] for k in ("method", "frames", "keyframes", "ms_per_frame", "compile_s") if k in metrics}

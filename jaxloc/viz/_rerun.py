@@ -22,6 +22,7 @@ Entity paths (one row per frame unless noted):
 from __future__ import annotations
 
 import os
+import pathlib
 
 import numpy as np
 
@@ -56,7 +57,8 @@ class RerunLog:
 
     **Arguments:** `seq` (the run's :class:`jaxloc.data.StereoSequence`, read again on
     the host for the images), `route_xz` (M, 2) m or None, `name` (the recording's name).
-    Call :meth:`on_chunk` / :meth:`on_state` from the run, then :meth:`close`.
+    Call :meth:`on_chunk` / :meth:`on_state` from the run, then :meth:`close`. The file
+    grows as ``FILE.rrd.partial`` and is renamed to `path` by :meth:`close`.
     """
 
     def __init__(self, seq, *, path: str | os.PathLike | None = None, spawn: bool = False, route_xz=None, name: str = "jaxloc run"):
@@ -64,10 +66,17 @@ class RerunLog:
         self.rr, self.seq = rr, seq
         self.rec = rr.RecordingStream("jaxloc")
         sinks = []
-        if path is not None:
-            sinks.append(rr.FileSink(os.fspath(path)))
+        self.path = None if path is None else pathlib.Path(path)
+        if self.path is not None:
+            # streamed to FILE.rrd.partial while the run goes, renamed by close()
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = self.path.with_name(self.path.name + ".partial")
+            sinks.append(rr.FileSink(os.fspath(self._partial)))
         if spawn:
-            rr.spawn(connect=False)  # start a viewer; the gRPC sink below connects to it
+            try:
+                rr.spawn(connect=False)  # start a viewer; the gRPC sink below connects to it
+            except Exception as e:  # no display, no viewer binary: say so in one line
+                raise JaxlocError("--rerun-spawn", f"cannot start the Rerun viewer: {type(e).__name__}: {e}") from None
             sinks.append(rr.GrpcSink())
         if not sinks:
             raise ValueError("give an .rrd path, spawn=True, or both")
@@ -155,7 +164,9 @@ class RerunLog:
         colours = (matplotlib.colormaps["turbo"](np.clip(z / _MAX_DEPTH_M, 0, 1))[:, :3] * 255).astype(np.uint8)
         self._log("world/keyframe_depth", rr.Points3D(p_w, colors=colours, radii=[0.1]))
 
-    def close(self) -> None:
-        """Flush and close the recording (the .rrd is complete after this)."""
+    def close(self, complete: bool = True) -> None:
+        """Flush and close the recording; with `complete` the ``.partial`` file becomes `path`."""
         self.rec.flush()
         self.rec.disconnect()
+        if complete and self.path is not None and self._partial.exists():
+            os.replace(self._partial, self.path)
