@@ -138,7 +138,7 @@ def run_method(
         route_xz = np.asarray(r.points)[: int(r.count)]
     title = f"{cfg.name} — {pathlib.Path(seq.path).name}"
     if "ate_m" in metrics:
-        title += f"  (ATE {metrics['ate_m']:.2f} m)"
+        title += f"  (ATE {metrics['ate_m']:.2f} m after Sim3 alignment)"
     gt_xyz = None if seq.poses is None else np.asarray(seq.poses[:, :3, 3])
     _plot(out / "trajectory.png", est, gt_xyz, route_xz, title, result.outputs)
     return metrics
