@@ -209,3 +209,34 @@ def test_body_frame_gt_and_rectified_orbslam3(kitti, tmp_path):
     seq = open_sequence(bag, calib=orb, left="/cam0/image_raw", right="/cam1/image_raw")
     assert float(seq.rig.baseline) == pytest.approx(float(ref.rig.baseline), rel=1e-6)
     assert np.array_equal(seq.frame(2)[1], ref.frame(2)[1])
+
+
+def test_unpaired_images_are_skipped_with_a_warning(kitti, tmp_path):
+    from jaxloc.data import SequenceWarning
+
+    pairs = _kitti_pairs(kitti, 4)
+    stamps = BASE_NS + np.arange(4, dtype=np.int64) * 100_000_000
+    bag = write_bag(tmp_path / "b", pairs, stamps)
+    # a second bag whose right image of frame 2 comes 5 ms late: beyond the 1 ms pairing tolerance
+    late = stamps.copy()
+    K, T = _kitti_calib(kitti)
+    h, w = pairs[0][0].shape
+    calib = kalibr_yaml(tmp_path / "k.yaml", K, np.zeros(4), K, np.zeros(4), (w, h), T)
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Img, Hdr, Time = (ts.types[k] for k in ("sensor_msgs/msg/Image", "std_msgs/msg/Header", "builtin_interfaces/msg/Time"))
+    late[2] += 5_000_000
+    with Writer(tmp_path / "late", version=8) as wr:
+        conns = [wr.add_connection(t, Img.__msgtype__, typestore=ts) for t in ("/cam0/image_raw", "/cam1/image_raw")]
+        for k, (l, r) in enumerate(pairs):
+            for c, img, ns in ((conns[0], l, int(stamps[k])), (conns[1], r, int(late[k]))):
+                msg = Img(header=Hdr(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="c"), height=h, width=w, encoding="mono8", is_bigendian=0, step=w, data=img.reshape(-1))
+                wr.write(c, ns, ts.serialize_cdr(msg, Img.__msgtype__))
+    assert len(open_sequence(bag, calib=calib)) == 4
+    with pytest.warns(SequenceWarning, match="2 image\\(s\\) without a partner within 1 ms"):
+        seq = open_sequence(tmp_path / "late", calib=calib)
+    assert len(seq) == 3
+    assert np.array_equal(seq.frame(2)[0], pairs[3][0] / np.float32(255))  # frame 2 dropped: 0, 1, 3 remain
+    assert open_sequence(tmp_path / "late", calib=calib, sync_tolerance_s=0.01).times.shape == (4,)
