@@ -211,6 +211,11 @@ def test_run_logs_a_rerun_recording(seq_dir, tmp_path, capsys):
     np.testing.assert_array_equal(grp > 0.5, frames["used_grp"] > 0)
     last = batches["world/camera"][-1].column("Transform3D:translation").to_pylist()[-1][0]
     np.testing.assert_allclose(last, read_tum(out / "trajectory.tum").positions[-1], atol=1e-5)
+    # the keyframe window at the end: as many poses as the buffer held, 2 m optical axes
+    names = batches["world/keyframes"][-1].schema.names
+    origins = np.asarray(batches["world/keyframes"][-1].column(next(n for n in names if n.endswith(":origins"))).to_pylist()[-1])
+    vectors = np.asarray(batches["world/keyframes"][-1].column(next(n for n in names if n.endswith(":vectors"))).to_pylist()[-1])
+    assert len(origins) == int(frames["n_buffer"][-1]) and np.allclose(np.linalg.norm(vectors, axis=1), 2.0, atol=1e-4)
     # depth points sit in front of their keyframe: inside the drive's neighbourhood
     pts = np.asarray(batches["world/keyframe_depth"][-1].column("Points3D:positions").to_pylist()[-1])
     assert len(pts) > 50 and np.isfinite(pts).all()

@@ -11,7 +11,8 @@ Entity paths (one row per frame unless noted):
 - ``world/camera`` (estimated pose) with ``world/camera/image`` (pinhole + left image);
 - ``world/estimate``, ``world/ground_truth``: the trajectories up to the frame;
 - ``world/route`` (static): the aligned route on the ground plane (y = 0);
-- ``world/keyframes`` (per chunk): the keyframe window's positions, ``world/keyframe_depth``
+- ``world/keyframes`` (per chunk): the keyframe window's poses (arrows along the optical
+  axes), ``world/keyframe_depth``
   (per chunk): the newest keyframe's inverse depth back-projected, coloured by depth;
 - ``plots/confidence``, ``plots/threshold``, ``plots/flow``: time series;
 - ``flags/keyframe``, ``flags/used_grp``, ``flags/replaced``, ``flags/culled``,
@@ -149,7 +150,8 @@ class RerunLog:
             return
         self._time(done - 1)
         Tw = np.asarray(buf.T_world_cam.as_matrix(), np.float64)[:n]
-        self._log("world/keyframes", rr.Points3D(Tw[:, :3, 3], colors=[[40, 120, 220]], radii=[0.25]))
+        # a pose as an arrow: from the keyframe's position 2 m along its optical axis (z)
+        self._log("world/keyframes", rr.Arrows3D(origins=Tw[:, :3, 3], vectors=2.0 * Tw[:, :3, 2], colors=[[40, 120, 220]], radii=[0.1]))
         inv = np.asarray(buf.invdepth[n - 1], np.float64)
         cam = self.rig8.cam
         fx, fy, cx, cy = (float(np.asarray(v)) for v in (cam.fx, cam.fy, cam.cx, cam.cy))
