@@ -17,6 +17,7 @@ the requested frame on, so memory holds a few messages, not the recording.
 from __future__ import annotations
 
 import pathlib
+import struct
 import threading
 
 import cv2
@@ -63,6 +64,19 @@ def _reader(path: pathlib.Path):
 def _stamp_ns(msg) -> int:
     s = msg.header.stamp
     return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+def _header_stamp_ns(raw: bytes, ros2: bool) -> int:
+    """``header.stamp`` (ns) of a serialized Image / CompressedImage without decoding it.
+
+    Both start with ``std_msgs/Header``. ROS 2 CDR: a 4-byte encapsulation header (byte 1:
+    1 = little endian), then ``int32 sec``, ``uint32 nanosec``; ROS 1: ``uint32 seq``,
+    ``uint32 secs``, ``uint32 nsecs``, little endian. Either way the stamp is bytes 4..12.
+    Reading only these keeps the index pass from copying every image (450 KB a KITTI frame).
+    """
+    order = "<" if (not ros2 or raw[1] == 1) else ">"
+    sec, nsec = struct.unpack_from(order + ("iI" if ros2 else "II"), raw, 4)
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 def _pose_matrix(msg, typ: str) -> np.ndarray:
@@ -127,12 +141,12 @@ def _index(path: pathlib.Path, left: str, right: str, gt_topic: str | None):
                 raise JaxlocError(path, f"--gt-topic {gt_topic!r} has type {by_topic[gt_topic].msgtype}, not a pose (expected {', '.join(POSE_TYPES)})")
             conns.append(by_topic[gt_topic])
         for conn, t_log, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == gt_topic:
+                msg = reader.deserialize(raw, conn.msgtype)
                 gt_t.append(_stamp_ns(msg))
                 gt_T.append(_pose_matrix(msg, conn.msgtype))
             else:
-                stamps[conn.topic].append(_stamp_ns(msg))
+                stamps[conn.topic].append(_header_stamp_ns(raw, reader.is2))
                 log[conn.topic].append(int(t_log))
     return stamps, log, (np.asarray(gt_t, np.int64), np.asarray(gt_T).reshape(-1, 4, 4))
 
