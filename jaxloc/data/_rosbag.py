@@ -212,7 +212,7 @@ def open_rosbag(
         raise JaxlocError(root, f"cannot read the bag: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
     tl, tr = np.asarray(stamps[left], np.int64), np.asarray(stamps[right], np.int64)
     if tl.size == 0 or tr.size == 0:
-        raise JaxlocError(root, f"no images on {left if tl.size == 0 else right!r}")
+        raise JaxlocError(root, f"no images on {(left if tl.size == 0 else right)!r}")
     a, b = _pair(root, tl, tr, int(round(sync_tolerance_s * 1e9)))
     if len(a) == 0:
         raise JaxlocError(root, f"no stereo pairs: no {right} image within {sync_tolerance_s * 1e3:g} ms of a {left} image")
