@@ -8,6 +8,8 @@ import pathlib
 import sys
 import warnings
 
+import numpy as np
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -16,7 +18,7 @@ def add_parser(subparsers) -> None:
         description="Run a method (configs/mds*.yaml) on a sequence; writes trajectory.tum, frames.csv, "
         "metrics.json, trajectory.png (and trajectory.geojson with a route) to --out.",
     )
-    p.add_argument("seq_dir", metavar="SEQ_DIR")
+    p.add_argument("seq_dir", metavar="SEQ_DIR", help="sequence folder (KITTI layout, RobotCar, EuRoC) or ROS bag")
     p.add_argument("--config", required=True, help="method YAML, e.g. configs/mds_cgrp_h.yaml")
     p.add_argument("--route", default=None, help="route file (GeoJSON, GPX, OSRM JSON, CSV); default: the sequence's")
     p.add_argument("--route-fallback", action="store_true", help="a route that does not fit: warn and run as MDS")
@@ -27,6 +29,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--rerun", default=None, metavar="FILE.rrd", help="log the run to a Rerun recording (jaxloc[viz])")
+    p.add_argument("--rerun-spawn", action="store_true", help="log the run to a Rerun viewer started for it")
+    from jaxloc.cli._bag import add_bag_arguments
+
+    add_bag_arguments(p)
 
 
 def _latlon(text: str):
@@ -40,6 +47,7 @@ def _latlon(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from jaxloc.cli._bag import bag_options
     from jaxloc.data import SequenceWarning
     from jaxloc.slam import load_method_config
     from jaxloc.slam._run import open_for_method, resolve_route, run_method
@@ -48,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", SequenceWarning)
         warnings.simplefilter("always", UserWarning)
         cfg = load_method_config(args.config, args.set)
-        seq = open_for_method(args.seq_dir, cfg, start=args.start, stride=args.stride, max_frames=args.max_frames)
+        seq = open_for_method(
+            args.seq_dir, cfg, start=args.start, stride=args.stride, max_frames=args.max_frames, **bag_options(args)
+        )
         start = _latlon(args.start_latlon) if args.start_latlon else None
         loaded = resolve_route(seq, cfg, args.route, args.route_fallback, start)
     for w in caught:
@@ -64,7 +74,25 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.update(n - bar.n)
 
-    metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress)
+    viewer = None
+    if args.rerun or args.rerun_spawn:
+        from jaxloc.viz import RerunLog
+
+        if args.rerun and not args.rerun.endswith(".rrd"):
+            from jaxloc.errors import JaxlocError
+
+            raise JaxlocError(args.rerun, "a Rerun recording file must end in .rrd")
+        route_xz = None if loaded is None else np.asarray(loaded.route.points)[: int(loaded.route.count)]
+        name = f"{cfg.name} on {pathlib.Path(args.seq_dir).name}"
+        viewer = RerunLog(seq, path=args.rerun, spawn=args.rerun_spawn, route_xz=route_xz, name=name)
+    try:
+        metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress, viewer=viewer)
+    except BaseException:
+        if viewer is not None:
+            viewer.close(complete=False)  # what was logged stays in FILE.rrd.partial
+        raise
+    if viewer is not None:
+        viewer.close()
     if bar is not None:
         bar.close()
     summary = {k: metrics[k] for k in ("method", "frames", "keyframes", "ms_per_frame", "compile_s") if k in metrics}

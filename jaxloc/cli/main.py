@@ -24,6 +24,7 @@ _COMMANDS: dict[str, str] = {
     "weather": "jaxloc.cli._weather",
     "train": "jaxloc.cli._train",
     "run": "jaxloc.cli._run",
+    "route": "jaxloc.cli._route",
     "eval": "jaxloc.cli._eval",
     "sweep": "jaxloc.cli._sweep",
     "demo": "jaxloc.cli._demo",
