@@ -95,3 +95,43 @@ def test_classical_source_tracks_a_rendered_drive(tmp_path):
     assert m["source"] == "classical" and m["frames"] == 60 and m["failures"] == 0
     # 60 frames, 9.5 m of the rendered city: measured 0.15 m (1.6 % of the path)
     assert m["ate_m"] < 0.03 * 9.5
+
+
+def test_classical_source_edges_and_the_stereo_mask(rng):
+    import jax
+    import jax.numpy as jnp
+
+    from jaxloc.slam import ClassicalSource, FrameData
+
+    H, W = 96, 320
+    big = _texture(rng, H + 40, W + 60)
+    left = big[20 : 20 + H, 30 : 30 + W]
+    right = big[20 : 20 + H, 38 : 38 + W].copy()  # disparity 8 px everywhere
+    right[:, 160:] = _texture(np.random.default_rng(7), H, 160)  # no match for the right half
+    nxt = big[18 : 18 + H, 26 : 26 + W]  # the next frame: content moves (+4, +2) px
+    src = ClassicalSource(ClassicalConfig(), jnp.asarray(1e-3))
+    def f(a, b):
+        z = jnp.zeros(())
+        return src.features(FrameData(jnp.asarray(a), jnp.asarray(b), z, jnp.asarray(True), jnp.zeros(7), jnp.zeros((12, 40))))
+
+    fi, fj = f(left, right), f(nxt, nxt)
+    stack = lambda x: jax.tree.map(lambda v: jnp.stack([v, v]), x)  # noqa: E731
+    edges = src.init_edges(stack(fi), stack(fj), jnp.array([True, False]), jnp.zeros(2, jnp.int32))
+    _, rev = src.update(edges, None, None)
+    t, c = np.asarray(rev.target), np.asarray(rev.confidence)
+    grid = np.stack(np.meshgrid(np.arange(40), np.arange(12)), -1).astype(np.float32)
+    good = np.zeros((12, 40), bool)
+    good[2:-2, 10:17] = True  # away from the borders, left of the mismatched half
+    # stereo edge: u_r = u - 8 px = u8 - 1 cell
+    np.testing.assert_allclose((t[0] - grid)[good], np.broadcast_to([-1.0, 0.0], (good.sum(), 2)), atol=0.05)
+    # temporal edge: (+4, +2) px = (+0.5, +0.25) cells, where the stereo check passed
+    np.testing.assert_allclose((t[1] - grid)[good], np.broadcast_to([0.5, 0.25], (good.sum(), 2)), atol=0.05)
+    assert c[0][good].min() > 0.9 and c[1][good].min() > 0.9
+    # no disparity on the right half: neither edge trusts it, although DIS tracks it fine
+    # (SGBM finds a few chance matches in unrelated texture that pass the check)
+    assert c[0][2:-2, 22:-2].mean() < 0.2 and c[1][2:-2, 22:-2].mean() < 0.2
+    flow, ok = dense_flow(left, nxt)
+    assert ok[16:-16, 180:-16].mean() > 0.95
+    # pure: a second call (served from the memo) gives the same values
+    _, rev2 = src.update(src.init_edges(stack(fi), stack(fj), jnp.array([True, False]), jnp.zeros(2, jnp.int32)), None, None)
+    np.testing.assert_array_equal(np.asarray(rev2.target), t)
