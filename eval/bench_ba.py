@@ -1,6 +1,6 @@
 """Benchmark: Schur-structured LM dense BA (jaxloc.ba.solve) vs scipy.optimize.least_squares.
 
-The window of issue 5: 8 keyframes × 40×64 inverse depths, edges |i − j| ≤ 2 (26 edges,
+The window benchmarked: 8 keyframes × 40×64 inverse depths, edges |i − j| ≤ 2 (26 edges,
 133k residuals, ~20.5k unknowns), 0.5 px target noise, 5 % outliers at weight 0.01,
 poses perturbed by ~6 cm / 1.7°, inverse depths by 10 % (log-normal).
 

@@ -1,4 +1,4 @@
-"""Benchmark: GRP + heuristics overhead per frame (issue 7, item 6).
+"""Benchmark: GRP + heuristics overhead per frame.
 
 Times the per-frame transitions the scanned step will run — keyframe_step (threshold,
 mode, rest, max gap), the constant-acceleration speed, anticipate (route match over N

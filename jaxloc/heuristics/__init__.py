@@ -1,4 +1,4 @@
-"""Keyframe heuristics (issue 7 item 4): confidence-scaled threshold, low-confidence mode
+"""Keyframe heuristics of the paper: confidence-scaled threshold, low-confidence mode
 with hysteresis, rest, max keyframe gap, infeasible-turn replacement.
 
 How the scanned step calls them (pure, jittable; `hparams = HeuristicsConfig().to_params()`,

@@ -42,7 +42,7 @@ class HeuristicsParams(eqx.Module):
 
 @dataclasses.dataclass(frozen=True)
 class HeuristicsConfig:
-    """The ``heuristics:`` config section (issue 7, item 4).
+    """The ``heuristics:`` config section.
 
     - (a) `turn_angle_deg`: a new keyframe whose heading differs from the previous
       keyframe's by more than this (deg) is infeasible for a car: it is replaced by the

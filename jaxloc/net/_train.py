@@ -496,7 +496,7 @@ def train(
 
     `resume` continues from ``out/checkpoint.eqx`` (same config required); `init_from`
     starts from a weights file instead of random initialisation; `max_seconds` stops
-    early (after a checkpoint) so long runs can be split into sessions.
+    early (after a checkpoint) so a long run can be split into several invocations.
     """
     from tqdm import tqdm
 
