@@ -6,8 +6,9 @@
 # (free) revision each, and the keyframe decision uses the flow the tracked pose induces.
 name: MDS (classical)
 source: classical
-height: 96
-width: 320
+# 192x640: on KITTI 0.083 m clear / 0.286 m heavy rain, against 0.429 / 0.890 m at 96x320
+height: 192
+width: 640
 chunk: 32
 frontend:
   buffer_size: 8

@@ -90,7 +90,8 @@ def test_classical_source_tracks_a_rendered_drive(tmp_path):
     seq = tmp_path / "drive"
     assert main(["synth", str(seq), "--preset", "clear", "--frames", "60", "--seed", "11", "--height", "96", "--width", "320"]) == 0
     out = tmp_path / "run"
-    assert main(["run", str(seq), "--config", str(ROOT / "configs/mds_classical.yaml"), "--out", str(out)]) == 0
+    cfg = str(ROOT / "configs/mds_classical.yaml")
+    assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--set", "height=96", "--set", "width=320"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["source"] == "classical" and m["frames"] == 60 and m["failures"] == 0
     # 60 frames, 9.5 m of the rendered city: measured 0.15 m (1.6 % of the path)
