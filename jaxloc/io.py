@@ -1,13 +1,14 @@
-"""Atomic file output: results are never left half-written."""
+"""Atomic file output (results are never left half-written) and the output-folder check."""
 
 from __future__ import annotations
 
 import os
+import pathlib
 import tempfile
 from collections.abc import Callable
 from typing import IO
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_writer"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_writer", "check_output_dir"]
 
 
 def atomic_writer(path: str | os.PathLike, write: Callable[[IO], None], mode: str = "w") -> None:
@@ -36,3 +37,47 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     atomic_writer(path, lambda f: f.write(data), "wb")
+
+
+def check_output_dir(path: str | os.PathLike, *, reuse: bool, flags: str = "--overwrite", leftovers: tuple[str, ...] = ()) -> None:
+    """Raise :class:`jaxloc.errors.JaxlocError` unless ``path`` can take a run's outputs.
+
+    Called before any computation, so that a bad ``--out`` fails in a second, not after
+    the run: ``path`` (or the first of its ancestors that exists) must be a directory the
+    process can create files in — probed by creating one, since ``os.access`` says yes to
+    root on a read-only mount —, and, unless `reuse`, ``path`` must be empty or absent.
+    Temporary files (``.tmp-*``, left by a killed process) and the names in `leftovers`
+    (what an interrupted run leaves, e.g. ``trajectory.tum.partial``) do not count.
+    `flags` names the options that allow reuse, for the message.
+    """
+    from jaxloc.errors import JaxlocError
+
+    p = pathlib.Path(path)
+    probe = p
+    while not probe.exists() and not probe.is_symlink():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        what = "exists and is not a directory" if probe == p else f"{probe} is a file, not a directory"
+        raise JaxlocError(p, f"{what} (the output must be a folder)")
+    if not probe.exists():
+        raise JaxlocError(p, "cannot be created (a dangling symbolic link)")
+    if not os.access(probe, os.W_OK | os.X_OK) or not _can_create(probe):
+        where = "" if probe == p else f" ({probe} is not writable)"
+        raise JaxlocError(p, f"output folder is not writable{where}: permission denied or read-only file system")
+    if probe == p and not reuse:
+        entries = sorted(e.name for e in p.iterdir() if not e.name.startswith(".tmp-") and e.name not in leftovers)
+        if entries:
+            shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+            raise JaxlocError(p, f"output folder is not empty ({len(entries)} entries: {shown}); pass {flags} to write into it")
+
+
+def _can_create(d: pathlib.Path) -> bool:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-probe-", dir=d)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(tmp)
+    return True

@@ -243,9 +243,10 @@ def test_resume_keeps_finished_runs_and_reruns_changed_ones(scene, evaluated, tm
     ran.clear()
     assert main([*args, "--resume", *overrides(SETS + ["heuristics.max_gap_s=0.3"])]) == 0
     assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
-    # without --resume everything runs again
+    # a non-empty folder needs --resume or --overwrite; with --overwrite everything runs again
     ran.clear()
-    assert main([*args, *overrides()]) == 0
+    assert main([*args, *overrides()]) == 2 and ran == []
+    assert main([*args, "--overwrite", *overrides()]) == 0
     assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
 
 

@@ -31,13 +31,14 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--sequences", nargs="+", default=None, metavar="NAME",
                    help="only these of the suite's sequences (e.g. to split a suite over processes; merge with --resume)")
     p.add_argument("--cache-dir", default=None, help="where suite sequences are rendered (default $JAXLOC_CACHE or ~/.cache/jaxloc)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (empty or new, unless --resume or --overwrite)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a value in every method config")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per sequence")
     p.add_argument("--batch", type=int, default=16, help="configs per vmapped scan (default 16)")
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="spread runs over a Ray cluster (auto, host:port, local)")
     p.add_argument("--resume", action="store_true",
                    help="keep the runs already in --out whose config, weights, sequence and frame limit are unchanged")
+    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out, running every run again")
     p.add_argument("--no-plots", action="store_true", help="no per-sequence figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -80,10 +81,12 @@ def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, l
 
 def run(args: argparse.Namespace) -> int:
     from jaxloc.evaluate import load_methods, plan_eval, plot_sequence, resume_tasks, run_eval, tables_markdown, write_results_csv
-    from jaxloc.io import atomic_write_text
+    from jaxloc.io import atomic_write_text, check_output_dir
 
     if args.max_frames is not None and args.max_frames < 3:
         raise JaxlocError("--max-frames", f"must be at least 3, got {args.max_frames}")
+    # before a suite is rendered or anything run
+    check_output_dir(args.out, reuse=args.resume or args.overwrite, flags="--resume or --overwrite")
     seqs, names, configs, thresholds, overrides = gather(args)
     methods = load_methods(configs, thresholds, overrides)
     out = pathlib.Path(args.out)

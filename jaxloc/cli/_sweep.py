@@ -35,6 +35,9 @@ def run(args: argparse.Namespace) -> int:
     from jaxloc.evaluate._runs import _unique_names
     from jaxloc.slam import load_method_config
 
+    from jaxloc.io import check_output_dir
+
+    check_output_dir(args.out, reuse=True)  # a file or a read-only folder fails now, not after the sweep
     grid = parse_grid(args.grid)
     if not pathlib.Path(args.config).is_file():
         raise JaxlocError(args.config, "no such method config")
