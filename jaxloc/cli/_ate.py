@@ -1,8 +1,9 @@
 """``jaxloc ate GT EST``: absolute trajectory error, as the paper reports it.
 
-GT is a sequence directory (``poses.txt`` + ``times.txt``, KITTI layout; or an EuRoC
-``mav0``), a TUM file, a KITTI poses file (with ``times.txt`` next to it) or an EuRoC CSV;
-EST is a TUM file (or any of those). The estimate is paired with GT by timestamp,
+GT is a sequence directory of any layout ``jaxloc info`` opens (KITTI ``poses.txt`` +
+``times.txt``, an EuRoC ``mav0`` or its parent, a RobotCar traversal: its ground truth at
+the frames), a TUM file, a KITTI poses file (with ``times.txt`` next to it) or an EuRoC
+CSV; EST is a TUM file (or any of those). The estimate is paired with GT by timestamp,
 aligned (Sim3 by default) and the RMSE of the position error is printed, in metres, as
 the last line on stdout; a human-readable summary goes to stderr.
 """
@@ -63,11 +64,20 @@ def add_parser(subparsers) -> None:
     p.add_argument("--offset", type=_offset, default=0.0, metavar="S", help="time offset added to EST (s, default 0)")
     p.add_argument("--json", metavar="FILE", help="also write the statistics (ATE and RPE) as JSON")
     p.add_argument("--save-aligned", metavar="FILE", help="write the paired, aligned estimate as TUM")
+    p.add_argument("--models-dir", default=None, help="RobotCar GT folder: the SDK's camera models folder")
 
 
 def run(args: argparse.Namespace) -> int:
-    gt = read_trajectory(args.gt)
-    est = read_trajectory(args.est)
+    import warnings
+
+    from jaxloc.cli._gt import print_warnings, sequence_options
+    from jaxloc.data import SequenceWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SequenceWarning)
+        gt = read_trajectory(args.gt, **sequence_options(args))
+        est = read_trajectory(args.est, **sequence_options(args))
+    print_warnings(caught)
     res = ate(gt, est, args.align, args.two_d, max_diff=args.max_diff, offset=args.offset)
     kind = "2-D (x-z)" if args.two_d else "3-D"
     scale = f", scale {res.alignment.scale:.6g}" if args.align == "sim3" else ""

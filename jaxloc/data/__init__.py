@@ -5,7 +5,12 @@
 """
 
 from jaxloc.data._common import SequenceWarning as SequenceWarning
-from jaxloc.data._detect import FORMATS as FORMATS, detect_format as detect_format, open_sequence as open_sequence
+from jaxloc.data._detect import (
+    FORMATS as FORMATS,
+    detect_format as detect_format,
+    open_sequence as open_sequence,
+    sequence_ground_truth as sequence_ground_truth,
+)
 from jaxloc.data._sequence import (
     FrameChunk as FrameChunk,
     SequenceSource as SequenceSource,

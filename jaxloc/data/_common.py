@@ -59,8 +59,8 @@ def check_times(times: np.ndarray, path: str | os.PathLike, first_line: int = 1)
         kind = "duplicate" if d[k] == 0 else "non-monotonic"
         raise JaxlocError(
             path,
-            f"{kind} timestamps: line {k + 1 + first_line} ({times[k + 1]!r}) "
-            f"does not come after line {k + first_line} ({times[k]!r}); timestamps must strictly increase",
+            f"{kind} timestamps: line {k + 1 + first_line} ({float(times[k + 1])!r}) "
+            f"does not come after line {k + first_line} ({float(times[k])!r}); timestamps must strictly increase",
         )
 
 

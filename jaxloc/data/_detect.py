@@ -8,7 +8,7 @@ import pathlib
 from jaxloc.data._sequence import StereoSequence
 from jaxloc.errors import JaxlocError
 
-__all__ = ["detect_format", "open_sequence", "FORMATS"]
+__all__ = ["detect_format", "open_sequence", "sequence_ground_truth", "FORMATS"]
 
 FORMATS = ("kitti", "robotcar", "euroc")
 
@@ -97,3 +97,19 @@ def open_sequence(
     return StereoSequence(
         source, start=start, stride=stride, max_frames=max_frames, size=size, scale=scale, multiple_of=multiple_of
     )
+
+
+def sequence_ground_truth(path: str | os.PathLike, **options):
+    """The ground truth of a sequence folder of any layout, as `jaxloc run` scores
+    against it: T_world_cam of the left camera at every frame's timestamp, the first
+    frame at the origin (a :class:`jaxloc.data.Trajectory`).
+
+    `options` go to :func:`open_sequence` (e.g. ``models_dir`` for RobotCar). Raises
+    :class:`JaxlocError` when the folder is not a sequence or has no ground truth.
+    """
+    from jaxloc.data._trajectory import Trajectory
+
+    seq = open_sequence(path, **options)
+    if seq.poses is None:
+        raise JaxlocError(seq.path, f"this {seq.format} sequence has no ground truth")
+    return Trajectory.from_matrices(seq.times, seq.poses, name=seq.gt_path or seq.path)

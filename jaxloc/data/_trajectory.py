@@ -243,7 +243,7 @@ def _check_increasing(path: pathlib.Path, t: np.ndarray, linenos: np.ndarray) ->
         kind = "duplicate" if d[k] == 0 else "non-monotonic"
         raise JaxlocError(
             path,
-            f"line {linenos[k + 1]}: {kind} timestamp {t[k + 1]!r} (line {linenos[k]} has {t[k]!r}); "
+            f"line {linenos[k + 1]}: {kind} timestamp {float(t[k + 1])!r} (line {linenos[k]} has {float(t[k])!r}); "
             "timestamps must strictly increase",
         )
 
@@ -386,11 +386,15 @@ def _count_columns(path: pathlib.Path, what: str) -> int:
     raise JaxlocError(path, f"empty {what}: no poses (only comments or blank lines)")
 
 
-def read_trajectory(path: PathLike) -> Trajectory:
+def read_trajectory(path: PathLike, **sequence_options) -> Trajectory:
     """Read a trajectory in whichever format ``path`` holds.
 
     - a directory: a sequence directory's ``poses.txt`` + ``times.txt`` (KITTI layout),
       or an EuRoC ``mav0`` (or its parent) with ``state_groundtruth_estimate0/data.csv``;
+      else any sequence folder :func:`jaxloc.data.open_sequence` opens (a RobotCar
+      traversal, an EuRoC folder with ``groundtruth_tum.txt``), whose ground truth at
+      its frames is read (:func:`jaxloc.data.sequence_ground_truth`; `sequence_options`
+      go to the loader, e.g. ``models_dir``);
     - a ``.csv`` file: EuRoC ground truth;
     - a text file with 8 columns: TUM; with 12 columns: KITTI poses (``times.txt`` next to it).
     """
@@ -404,7 +408,16 @@ def read_trajectory(path: PathLike) -> Trajectory:
         ):
             if gt.is_file():
                 return read_euroc_gt(gt)
-        raise JaxlocError(path, "no trajectory in this directory (expected poses.txt + times.txt, or an EuRoC mav0)")
+        from jaxloc.data._detect import detect_format, sequence_ground_truth  # the loaders import this module
+
+        try:
+            detect_format(path)
+        except JaxlocError as e:
+            raise JaxlocError(
+                path, "no trajectory in this directory (expected poses.txt + times.txt, an EuRoC mav0, or a "
+                f"RobotCar or EuRoC sequence with ground truth): {e.problem}",
+            ) from None
+        return sequence_ground_truth(path, **sequence_options)
     if not path.exists():
         raise JaxlocError(path, "trajectory file not found")
     if path.suffix.lower() == ".csv":
