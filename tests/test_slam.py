@@ -179,7 +179,7 @@ def test_prediction_and_tracking_are_bounded_by_the_top_speed(world, oracle_run)
     back = jaxlie.SE3.from_translation(jnp.array([0.0, 0.0, -20.0]))
     bad = slam.State(
         buf=state.buf, T_world_cam=state.T_world_cam, T_prev=state.T_world_cam @ back,
-        t_frame=jnp.asarray(float(frames.t[-2])), history=state.history, heur=state.heur,
+        t_frame=jnp.asarray(float(frames.t[-2])), t_fresh=jnp.asarray(float(frames.t[-2])), history=state.history, heur=state.heur,
         n_frames=state.n_frames, n_keyframes=state.n_keyframes,
     )  # fmt: skip
     d = slam.decide(pipe, params, grp.empty_route(), bad, jax.tree.map(lambda x: x[-1], frames))

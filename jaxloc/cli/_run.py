@@ -21,7 +21,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--route", default=None, help="route file (GeoJSON, GPX, OSRM JSON, CSV); default: the sequence's")
     p.add_argument("--route-fallback", action="store_true", help="a route that does not fit: warn and run as MDS")
     p.add_argument("--start-latlon", default=None, metavar="LAT,LON", help="geo-position of the start")
-    p.add_argument("--out", default=None, help="output folder (default runs/<sequence>/<config name>)")
+    p.add_argument("--out", default=None, help="output folder (default runs/<sequence>/<config name>); must be empty or new")
+    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out, replacing its run files")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     p.add_argument("--start", type=int, default=0, help="first frame")
     p.add_argument("--stride", type=int, default=1, help="use every STRIDE-th frame")
@@ -41,9 +42,13 @@ def _latlon(text: str):
 
 def run(args: argparse.Namespace) -> int:
     from jaxloc.data import SequenceWarning
+    from jaxloc.io import check_output_dir
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import open_for_method, resolve_route, run_method
+    from jaxloc.slam._run import PARTIAL_NAME, open_for_method, resolve_route, run_method
 
+    out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / pathlib.Path(args.seq_dir).resolve().name / pathlib.Path(args.config).stem
+    # before anything is computed; what an interrupted run left may be overwritten
+    check_output_dir(out, reuse=args.overwrite, leftovers=(PARTIAL_NAME,))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SequenceWarning)
         warnings.simplefilter("always", UserWarning)
@@ -53,7 +58,6 @@ def run(args: argparse.Namespace) -> int:
         loaded = resolve_route(seq, cfg, args.route, args.route_fallback, start)
     for w in caught:
         print(f"jaxloc: warning: {w.message}", file=sys.stderr)
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / pathlib.Path(args.seq_dir).resolve().name / pathlib.Path(args.config).stem
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -64,13 +68,22 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.update(n - bar.n)
 
-    metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress)
-    if bar is not None:
-        bar.close()
+    try:
+        metrics = run_method(seq, cfg, out, loaded, config_path=args.config, progress=progress)
+    finally:
+        if bar is not None:  # closed before an error is printed, so the error is the last line
+            bar.close()
     summary = {k: metrics[k] for k in ("method", "frames", "keyframes", "ms_per_frame", "compile_s") if k in metrics}
     for k in ("ate_m", "ate_2d_m", "rpe_m"):
         if k in metrics:
             summary[k] = metrics[k]
     print(json.dumps(summary))
     print(f"wrote {out}", file=sys.stderr)
+    failed, frames = metrics["failures"], metrics["frames"]
+    if 2 * failed > frames:
+        from jaxloc.cli.main import EXIT_MOSTLY_FAILED
+
+        print(f"jaxloc: warning: {out}: {failed} of {frames} frames failed (bad input or tracking lost); "
+              "their poses are the motion model's", file=sys.stderr)  # fmt: skip
+        return EXIT_MOSTLY_FAILED
     return 0

@@ -3,7 +3,8 @@
 Each subcommand lives in its own module ``jaxloc.cli._<name>`` exposing
 ``add_parser(subparsers)`` and ``run(args) -> int``; this file only dispatches. Known
 input problems surface as :class:`jaxloc.errors.JaxlocError` and become the one-line
-``jaxloc: error: <path>: <problem>`` with exit code 2.
+``jaxloc: error: <path>: <problem>`` with exit code 2. Exit code 3: a run whose frames
+mostly failed (see ``EXIT_MOSTLY_FAILED``); 130: interrupted.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from jaxloc.errors import JaxlocError
 _COMMANDS: dict[str, str] = {
     "info": "jaxloc.cli._info",
     "ate": "jaxloc.cli._ate",
+    "gt": "jaxloc.cli._gt",
     "synth": "jaxloc.cli._synth",
     "blur": "jaxloc.cli._blur",
     "train": "jaxloc.cli._train",
@@ -29,6 +31,9 @@ _COMMANDS: dict[str, str] = {
 }
 
 EXIT_USAGE = 2
+# `jaxloc run` wrote every output but more than half of the frames failed (bad input or
+# tracking lost): the trajectory is mostly the motion model's, not a localization.
+EXIT_MOSTLY_FAILED = 3
 
 
 class _Parser(argparse.ArgumentParser):

@@ -24,7 +24,7 @@ from jaxloc.errors import JaxlocError
 from jaxloc.grp import Route, empty_route
 from jaxloc.slam import FrameData, MethodConfig, MethodParams, Pipeline, RunResult, State, init_state, make_pipeline, outputs_to_numpy, step
 from jaxloc.slam import decide, finish, keyframe_branch, tracking_branch
-from jaxloc.slam import frame_data, resolve_driver  # the host-side chunk → FrameData conversion of `jaxloc run`
+from jaxloc.slam import frame_data, last_frame, resolve_driver  # the host-side chunk → FrameData conversion of `jaxloc run`
 
 __all__ = ["static_key", "stack_params", "run_frames_batched", "run_sequence_batched"]
 
@@ -145,8 +145,10 @@ def run_sequence_batched(
     state = None
     times, outs = [], []
     first_s, later, done = None, [], 0
+    prev = None
     for chunk in seq.chunks(cfg.chunk):
-        frames = frame_data(chunk, t0, seq, cfg, h8, w8)
+        frames = frame_data(chunk, t0, seq, cfg, h8, w8, prev)
+        prev = last_frame(chunk)
         if state is None:
             s0 = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
             state = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), s0)

@@ -27,6 +27,8 @@ from jaxloc.slam._depth import invdepth_at as invdepth_at, read_depth as read_de
 from jaxloc.slam._driver import (
     RunResult as RunResult,
     frame_data as frame_data,
+    frame_differences as frame_differences,
+    last_frame as last_frame,
     make_pipeline as make_pipeline,
     make_source as make_source,
     outputs_to_numpy as outputs_to_numpy,

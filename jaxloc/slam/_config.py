@@ -31,6 +31,9 @@ class FrontendParams(eqx.Module):
     min_image_std: Float[Array, ""]
     max_track_jump_m: Float[Array, ""]
     min_track_support: Float[Array, ""]
+    stall_max_diff: Float[Array, ""]
+    stall_min_speed: Float[Array, ""]
+    stall_max_s: Float[Array, ""]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +71,18 @@ class FrontendConfig:
     a tracked pose further than this (m) from the constant-velocity prediction is
     rejected as degenerate (prediction kept, flagged); `min_track_support` — tracking
     needs at least this mean confidence over the keyframe's pixels (else degenerate).
+    `stall_max_diff`, `stall_min_speed`, `stall_max_s` — a stalled camera (it repeats
+    its last frame): a frame whose mean absolute intensity difference to the previous
+    one (in [0, 1], the smaller over the two cameras, at the working resolution) is
+    below `stall_max_diff` while the motion model moves faster than `stall_min_speed`
+    (m/s) is a repeat, not a view: it is flagged (``stalled``, ``bad_frame``) and keeps
+    the prediction, as a blank frame does — tracked, it would hold the pose still and
+    the next real frame would jump. 0.002 is half an 8-bit grey level: repeats are
+    exactly 0, consecutive frames of kitti_clip at 96×320 (~12 m/s) differ by
+    0.069–0.115 (a repeat re-encoded as JPEG at quality 95 differs by 0.005 and is not
+    caught). A car at rest sees near-repeats too, but then the motion model is slow. A
+    repeat more than `stall_max_s` after the last fresh frame is taken as a view again
+    (the scene really is static), so the prediction cannot run on for ever.
     """
 
     buffer_size: int = 8
@@ -87,6 +102,9 @@ class FrontendConfig:
     min_image_std: float = 0.01
     max_track_jump_m: float = 2.0
     min_track_support: float = 0.002
+    stall_max_diff: float = 0.002
+    stall_min_speed: float = 1.0
+    stall_max_s: float = 2.0
 
     def __post_init__(self):
         if self.prediction_init not in ("always", "turns"):
@@ -107,7 +125,8 @@ class FrontendConfig:
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return FrontendParams(
             f(self.cull_threshold), f(self.oracle_eta), f(self.initial_invdepth), f(self.min_image_std),
-            f(self.max_track_jump_m), f(self.min_track_support),
+            f(self.max_track_jump_m), f(self.min_track_support), f(self.stall_max_diff), f(self.stall_min_speed),
+            f(self.stall_max_s),
         )
 
 

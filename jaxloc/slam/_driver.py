@@ -27,7 +27,7 @@ from jaxloc.slam._depth import sequence_invdepth
 from jaxloc.slam._source import CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
-__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "resolve_driver"]
+__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "frame_differences", "last_frame", "resolve_driver"]
 
 
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
@@ -72,7 +72,7 @@ def _step_host(pipe: Pipeline, params: MethodParams, route: Route, state: State,
     return half(pipe, params, route, state, frame, d)
 
 
-def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData):
+def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData, on_frame=None):
     # Frames are sliced on the host and outputs fetched as NumPy: slicing and stacking
     # device arrays per frame grew the process by ~24 KB/frame (RSS 1000 → 4000 frames
     # 1116 → 1211 MB; host-side: 1179 → 1133 MB, eval/bench_pipeline.py).
@@ -80,6 +80,9 @@ def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State
     outs = []
     for k in range(host.t.shape[0]):
         state, o = _step_host(pipe, params, route, state, jax.tree.map(lambda x: x[k], host))
+        if on_frame is not None:  # the frame is final now: hand it out before the next one
+            o = jax.device_get(o)
+            on_frame(k, o)
         outs.append(o)
     outs = jax.device_get(outs)
     return state, jax.tree.map(lambda *xs: np.stack(xs), *outs)
@@ -102,11 +105,18 @@ def resolve_driver(driver: str) -> str:
     return driver
 
 
-def run_frames(pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData, driver: str = "auto"):
-    """Run the step over stacked frames (leading axis = time). Returns (state, stacked outputs)."""
+def run_frames(
+    pipe: Pipeline, params: MethodParams, route: Route, state: State, frames: FrameData, driver: str = "auto", on_frame=None
+):
+    """Run the step over stacked frames (leading axis = time). Returns (state, stacked outputs).
+
+    With the loop driver, `on_frame(k, output)` (if given) receives each frame's
+    :class:`FrameOutput` (NumPy) as soon as it is computed; the scan driver has no
+    per-frame hook (its outputs exist when the whole chunk is done).
+    """
     if resolve_driver(driver) == "scan":
         return _scan_chunk(pipe, params, route, state, frames)
-    return _loop_chunk(pipe, params, route, state, frames)
+    return _loop_chunk(pipe, params, route, state, frames, on_frame)
 
 
 def outputs_to_numpy(out: FrameOutput) -> dict[str, np.ndarray]:
@@ -133,9 +143,32 @@ class RunResult:
         return 1000.0 * self.run_s / max(len(self.times), 1)
 
 
-def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int) -> FrameData:
+def frame_differences(left: np.ndarray, right: np.ndarray, prev: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """(n,) float32 `FrameData.diff_prev` of stacked (n, H, W) frames: per frame the
+    smaller over the two cameras of the mean absolute difference to the frame before
+    (`prev` = the (left, right) before the first; None: the first frame of a sequence,
+    which gets 1.0)."""
+    n = left.shape[0]
+    out = np.ones(n, np.float32)
+    for k in range(n):
+        before = prev if k == 0 else (left[k - 1], right[k - 1])
+        if before is not None:
+            dl = np.abs(left[k] - before[0]).mean(dtype=np.float64)
+            dr = np.abs(right[k] - before[1]).mean(dtype=np.float64)
+            out[k] = min(dl, dr)
+    return out
+
+
+def last_frame(chunk) -> tuple[np.ndarray, np.ndarray] | None:
+    """The (left, right) of a chunk's last present frame (the next chunk's `prev`)."""
+    have = np.flatnonzero(np.asarray(chunk.valid))
+    return None if have.size == 0 else (chunk.left[have[-1]], chunk.right[have[-1]])
+
+
+def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=None) -> FrameData:
     """A :class:`FrameChunk` of `seq` as the scan's stacked :class:`FrameData` (times
-    relative to `t0`; ground truth for the oracle source read from depth_0/ and poses)."""
+    relative to `t0`; ground truth for the oracle source read from depth_0/ and poses;
+    `prev`: the (left, right) frame before the chunk, for `diff_prev`, None at the start)."""
     n = len(chunk.times)
     gt_pose = np.zeros((n, 7), np.float32)
     gt_inv = np.zeros((n, h8, w8), np.float32)
@@ -153,6 +186,7 @@ def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int) -> Fr
         present=jnp.asarray(chunk.valid),
         gt_pose=jnp.asarray(gt_pose),
         gt_invdepth=jnp.asarray(gt_inv),
+        diff_prev=jnp.asarray(frame_differences(np.asarray(chunk.left), np.asarray(chunk.right), prev)),
     )
 
 
@@ -169,8 +203,9 @@ def run_sequence(
     """Run the method over a :class:`jaxloc.data.StereoSequence` at the config's resolution.
 
     `seq` must already be opened at (cfg.height, cfg.width). `on_chunk(times, outputs)`
-    receives each chunk's present frames as soon as they are computed; `progress(n)` the
-    number of frames done.
+    receives the present frames as soon as they are computed — each frame on its own
+    with the loop driver (the CPU default), each chunk with the scan driver;
+    `progress(n)` the number of frames done, as often.
     """
     if (seq.height, seq.width) != (cfg.height, cfg.width):
         raise JaxlocError(seq.path, f"sequence opened at {seq.height}x{seq.width}, config wants {cfg.height}x{cfg.width}")
@@ -184,12 +219,26 @@ def run_sequence(
     done = 0
     first_s = None
     later: list[float] = []
+    prev = None
+    per_frame = resolve_driver(cfg.driver) == "loop" and (on_chunk is not None or progress is not None)
     for chunk in seq.chunks(cfg.chunk):
-        frames = frame_data(chunk, t0, seq, cfg, h8, w8)
+        frames = frame_data(chunk, t0, seq, cfg, h8, w8, prev)
+        prev = last_frame(chunk)
         if state is None:
             state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+        on_frame = None
+        if per_frame:
+
+            def on_frame(k, o1, chunk=chunk, base=done):
+                if not chunk.valid[k]:
+                    return
+                if on_chunk is not None:
+                    on_chunk(chunk.times[k : k + 1], {f.name: np.asarray(getattr(o1, f.name))[None] for f in dataclasses.fields(o1)})
+                if progress is not None:
+                    progress(base + int(np.sum(chunk.valid[: k + 1])))
+
         tr = time.perf_counter()
-        state, out = run_frames(pipe, params, route, state, frames, cfg.driver)
+        state, out = run_frames(pipe, params, route, state, frames, cfg.driver, on_frame=on_frame)
         o = outputs_to_numpy(out)  # blocks until the chunk is done
         dt = time.perf_counter() - tr
         if first_s is None:
@@ -202,9 +251,9 @@ def run_sequence(
         times.append(t)
         outs.append(o)
         done += int(keep.sum())
-        if on_chunk is not None:
+        if on_chunk is not None and not per_frame:
             on_chunk(t, o)
-        if progress is not None:
+        if progress is not None and not per_frame:
             progress(done)
     # The first call compiles (unless cached); its run time is estimated by the others.
     per_chunk = float(np.mean(later)) if later else 0.0

@@ -4,9 +4,13 @@ Used by ``jaxloc run`` and by batch evaluation. Outputs (DESIGN.md, command-line
 contract): ``trajectory.tum`` (a row per input frame), ``frames.csv`` (per-frame
 record: keyframes, confidence, threshold, mode, flags), ``metrics.json``,
 ``trajectory.png``, ``config.yaml`` (the resolved config) and, with a route,
-``trajectory.geojson``. While running, ``trajectory.tum.partial`` grows chunk by chunk
-(flushed), so an interrupted run loses nothing already computed; the final files are
-written atomically.
+``trajectory.geojson``. While running, ``trajectory.tum.partial`` grows by one TUM row
+per frame (each row one ``write`` and an fsync; per chunk with the scan driver), so an
+interrupted run loses nothing already computed. Every file in the folder is at any
+moment absent or complete, even after a SIGKILL: the partial file appears (renamed into
+place) with its first rows, rows are appended whole, the final files are written to a
+``.tmp-*`` file and renamed, and the partial file goes only once they all exist. A run
+that fails before its first frame leaves no partial file.
 """
 
 from __future__ import annotations
@@ -29,11 +33,13 @@ from jaxloc.io import atomic_write_text
 from jaxloc.slam._config import MethodConfig
 from jaxloc.slam._driver import RunResult, run_sequence
 
-__all__ = ["open_for_method", "resolve_route", "run_method", "write_outputs", "trajectory_metrics", "write_geojson", "FRAME_COLUMNS"]
+__all__ = ["PARTIAL_NAME", "open_for_method", "resolve_route", "run_method", "write_outputs", "trajectory_metrics", "write_geojson", "FRAME_COLUMNS"]
+
+PARTIAL_NAME = "trajectory.tum.partial"  # what an interrupted run leaves in its folder
 
 FRAME_COLUMNS = (
     "frame", "t", "is_keyframe", "confidence", "flow", "threshold", "mode", "used_grp", "replaced",
-    "culled", "forced", "bad_frame", "ba_ok", "ba_result", "n_buffer",
+    "culled", "forced", "bad_frame", "ba_ok", "ba_result", "n_buffer", "stalled",
 )  # fmt: skip
 
 
@@ -127,19 +133,13 @@ def run_method(
     """
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    partial = out / "trajectory.tum.partial"
+    partial = out / PARTIAL_NAME
+    partial.unlink(missing_ok=True)  # an earlier interrupted run's rows are not this run's
     route = loaded_route.route if loaded_route is not None else None
     t_start = time.perf_counter()
-    with open(partial, "w", encoding="utf-8") as f:
-
-        def on_chunk(times, o):
-            f.write(_tum_rows(times, o["T_world_cam"]))
-            f.flush()
-            os.fsync(f.fileno())
-
-        result: RunResult = run_sequence(seq, cfg, route, on_chunk=on_chunk, progress=progress, pipe=pipe)
+    with _PartialTrajectory(partial) as writer:
+        result: RunResult = run_sequence(seq, cfg, route, on_chunk=writer.append, progress=progress, pipe=pipe)
     wall = time.perf_counter() - t_start
-    partial.unlink(missing_ok=True)
     metrics = write_outputs(seq, cfg, out, result, loaded_route, config_path=config_path, wall_s=wall)
     est = np.asarray(result.poses[:, :3, 3])
     route_xz = None
@@ -151,7 +151,51 @@ def run_method(
         title += f"  (ATE {metrics['ate_m']:.2f} m)"
     gt_xyz = None if seq.poses is None else np.asarray(seq.poses[:, :3, 3])
     _plot(out / "trajectory.png", est, gt_xyz, route_xz, title)
+    partial.unlink(missing_ok=True)  # only now: until here it is the run's one trajectory
     return metrics
+
+
+class _PartialTrajectory:
+    """``trajectory.tum.partial``, appended per frame, complete at every moment.
+
+    The file is created by renaming a temporary file holding the first rows into place
+    (so it never exists empty), later rows are appended with one ``os.write`` each (a
+    SIGKILL falls between two writes, never inside one) and fsynced. Nothing is created
+    when no frame finishes (a run that fails at its first frame leaves no file).
+    """
+
+    def __init__(self, path: pathlib.Path):
+        self.path = path
+        self._fd: int | None = None
+
+    def __enter__(self) -> "_PartialTrajectory":
+        return self
+
+    def append(self, times: np.ndarray, o: dict[str, np.ndarray]) -> None:
+        data = _tum_rows(times, o["T_world_cam"]).encode()
+        if not data:
+            return
+        if self._fd is None:
+            tmp = self.path.with_name(".tmp-" + self.path.name)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+            _write_all(fd, data)
+            os.fsync(fd)
+            os.replace(tmp, self.path)
+            self._fd = fd
+            return
+        _write_all(self._fd, data)
+        os.fsync(self._fd)
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    # one call for a frame's ~90-byte row; a loop only in case the kernel writes less
+    while data:
+        data = data[os.write(fd, data) :]
 
 
 def trajectory_metrics(seq, est: Trajectory) -> dict:
@@ -221,6 +265,7 @@ def write_outputs(
         "wall_s": wall_s,
         "failures": int((~o["ba_ok"]).sum()),
         "bad_frames": int(o["bad_frame"].sum()),
+        "stalled_frames": int(o["stalled"].sum()),
         "replaced": int(o["replaced"].sum()),
         "grp_predictions": int(o["used_grp"].sum()),
         "low_confidence_frames": int((o["mode"] == 1).sum()),

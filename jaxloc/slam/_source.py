@@ -34,7 +34,11 @@ class FrameData(eqx.Module):
     `left`, `right`: (H, W) grayscale in [0, 1]; `t`: seconds since the first frame;
     `present`: False on chunk padding (the step is then the identity);
     `gt_pose`: (7,) wxyz_xyz ground-truth T_world_cam (oracle only, else zeros);
-    `gt_invdepth`: (h, w) ground-truth inverse depth at 1/8 (oracle only, else zeros).
+    `gt_invdepth`: (h, w) ground-truth inverse depth at 1/8 (oracle only, else zeros);
+    `diff_prev`: how much the pair differs from the previous input frame — the smaller
+    over the two cameras of the mean absolute intensity difference (1.0 for the first
+    frame); a camera that stalls repeats its frame and this drops to ~0. None (frames
+    built without it): no stall detection.
     Stacked over time (leading axis n) as the scan's input.
     """
 
@@ -44,6 +48,7 @@ class FrameData(eqx.Module):
     present: Bool[Array, "*n"]
     gt_pose: Float[Array, "*n 7"]
     gt_invdepth: Float[Array, "*n h w"]
+    diff_prev: Float[Array, "*n"] | None = None
 
 
 class EdgeRevision(eqx.Module):

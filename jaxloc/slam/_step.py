@@ -17,7 +17,7 @@ Per frame (DESIGN.md, "The scanned pipeline"):
    window's edges; the infeasible-turn check may replace the pose by the prediction and
    cull the previous keyframe; otherwise DROID's frame-distance rule culls a redundant one.
 
-Failures are values: a blank frame, a BA that fails or returns non-finite values keep
+Failures are values: a blank frame, a stalled camera's repeated frame, a BA that fails or returns non-finite values keep
 the prediction and are flagged in the output; no NaN ever reaches the state.
 """
 
@@ -57,6 +57,7 @@ class State(eqx.Module):
     T_world_cam: jaxlie.SE3  # current frame
     T_prev: jaxlie.SE3  # previous frame (constant-velocity prediction between frames)
     t_frame: Float[Array, ""]  # time of the current frame (s)
+    t_fresh: Float[Array, ""]  # time of the last frame that was not a stalled repeat (s)
     history: grp.KeyframeHistory
     heur: heuristics.HeuristicsState
     n_frames: Int[Array, ""]
@@ -70,7 +71,8 @@ class FrameOutput(eqx.Module):
     px); `threshold`: keyframe threshold used; `mode`: 0 normal, 1 low confidence;
     `used_grp`: the keyframe's initial pose came from the route; `replaced`: the
     infeasible-turn heuristic replaced it; `culled`: a keyframe was removed;
-    `bad_frame`: blank/degenerate input, prediction kept; `ba_ok`: BA (or tracking)
+    `bad_frame`: blank/degenerate input or a stalled repeat, prediction kept;
+    `stalled`: the frame repeats the previous one while the car moves; `ba_ok`: BA (or tracking)
     succeeded; `ba_result`: optimistix RESULTS code of the last solve; `n_buffer`:
     keyframes in the buffer; `present`: False on chunk padding.
     """
@@ -87,6 +89,7 @@ class FrameOutput(eqx.Module):
     culled: Bool[Array, ""]
     forced: Bool[Array, ""]
     bad_frame: Bool[Array, ""]
+    stalled: Bool[Array, ""]
     ba_ok: Bool[Array, ""]
     ba_result: Int[Array, ""]
     ba_cost: Float[Array, ""]
@@ -180,6 +183,7 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
         T_world_cam=I,
         T_prev=I,
         t_frame=jnp.asarray(0.0, jnp.float32),
+        t_fresh=jnp.asarray(0.0, jnp.float32),
         history=grp.history_init(I, jnp.asarray(0.0), size=HISTORY_SIZE),
         heur=heuristics.heuristics_init(jnp.asarray(0.0)),
         n_frames=jnp.asarray(0, jnp.int32),
@@ -360,6 +364,7 @@ class Decision(eqx.Module):
     index: Int[Array, ""]
     T_pred: jaxlie.SE3
     bad: Bool[Array, ""]
+    stalled: Bool[Array, ""]
     T_track: jaxlie.SE3
     flow_mag: Float[Array, ""]
     confidence: Float[Array, ""]
@@ -385,6 +390,13 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     T_pred = _unit(state.T_world_cam @ vel)
     bad = (frame.left.std() < params.frontend.min_image_std) | (frame.right.std() < params.frontend.min_image_std)
     bad = bad | ~jnp.all(jnp.isfinite(frame.left)) | ~jnp.all(jnp.isfinite(frame.right))
+    stalled = jnp.asarray(False)
+    if frame.diff_prev is not None:  # a repeated frame while the motion model moves: a stall
+        fp = params.frontend
+        moving = jnp.minimum(v_n, max_step) > fp.stall_min_speed * dt
+        recent = jnp.asarray(frame.t, state.t_fresh.dtype) - state.t_fresh <= fp.stall_max_s
+        stalled = (frame.diff_prev < fp.stall_max_diff) & moving & recent & (state.n_frames > 0)
+    bad = bad | stalled
 
     T_track, flow_mag, confidence, track_ok, track_code = _track(pipe, params, state, feats, T_pred)
     step_len = jnp.linalg.norm(T_track.translation() - state.T_world_cam.translation())
@@ -400,7 +412,7 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     heur_new, dec = heuristics.keyframe_step(params.heuristics, state.heur, confidence, flow_mag, frame.t, speed)
     first = state.n_keyframes == 0
     is_kf = (dec.is_keyframe | first) & ~bad & frame.present
-    return Decision(feats, state.n_frames, T_pred, bad, T_track, flow_mag, confidence, track_ok, track_code, heur_new, dec, is_kf)
+    return Decision(feats, state.n_frames, T_pred, bad, stalled, T_track, flow_mag, confidence, track_ok, track_code, heur_new, dec, is_kf)
 
 
 def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
@@ -432,6 +444,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, 
         T_world_cam=T_new,
         T_prev=state.T_world_cam,
         t_frame=jnp.asarray(frame.t, state.t_frame.dtype),
+        t_fresh=jnp.where(d.stalled, state.t_fresh, jnp.asarray(frame.t, state.t_fresh.dtype)),
         history=history,
         heur=heur,
         n_frames=state.n_frames + 1,
@@ -451,6 +464,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, 
         culled=culled & is_kf,
         forced=dec.forced & is_kf,
         bad_frame=bad,
+        stalled=d.stalled,
         ba_ok=ok & ~bad,
         ba_result=code,
         ba_cost=cost,

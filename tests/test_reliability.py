@@ -1,0 +1,413 @@
+"""What real cameras and real users do: a bad ``--out``, a stalled camera, frames that
+all fail, an interrupted or killed run, timestamps, and GT in every layout.
+
+Runs use the oracle source on a small synthetic drive (the resolution, chunk and frontend
+of ``test_slam_cli``, so the compiled step is shared); the stalled-camera accuracy test
+runs the learned source on the real KITTI clip.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from data_fixtures import write_kitti_dir
+from jaxloc import geometry as g
+from jaxloc.cli.main import EXIT_MOSTLY_FAILED, main
+from jaxloc.data import SequenceWriter, read_trajectory, read_tum
+from jaxloc.slam import write_depth
+from slam_scene import drive, scene_invdepth, textures
+
+H, W, N, FPS = 64, 192, 40, 16.0
+FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3}
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _config(tmp: pathlib.Path, name: str = "MDS", **extra) -> pathlib.Path:
+    cfg = {
+        "name": name,
+        "source": "oracle",
+        "height": H,
+        "width": W,
+        "chunk": 20,
+        "frontend": dict(FRONTEND),
+        "grp": {"enabled": False},
+        "heuristics": {"enabled": False, "fixed_threshold": 0.6},
+    }
+    cfg.update(extra)
+    p = tmp / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def write_drive(out: pathlib.Path, n: int = N, freeze: range | None = None, white: bool = False) -> pathlib.Path:
+    """The analytic drive as a sequence folder (images, depth_0/, poses): with `freeze`
+    those frames repeat the frame before them (a stalled camera; poses and depth stay
+    true), with `white` every image is blank."""
+    rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
+    poses = drive(n, FPS, braking=True)
+    left, right = textures(n, H, W)
+    if white:
+        left[:], right[:] = 1.0, 1.0
+    for k in freeze or ():
+        left[k], right[k] = left[freeze.start - 1], right[freeze.start - 1]
+    with SequenceWriter(out, rig) as wr:
+        for k, T in enumerate(poses):
+            wr.add(left[k], right[k], k / FPS, np.asarray(T.as_matrix(), np.float64))
+    (out / "depth_0").mkdir()
+    for k, T in enumerate(poses):
+        inv = scene_invdepth(T, rig.cam, H, W)
+        write_depth(out / "depth_0" / f"{k:06d}.png", np.where(inv > 0, 1.0 / np.maximum(inv, 1e-9), 0.0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory) -> pathlib.Path:
+    return write_drive(tmp_path_factory.mktemp("drive") / "drive")
+
+
+def _err_lines(capsys) -> tuple[str, list[str]]:
+    c = capsys.readouterr()
+    return c.out, [ln for ln in c.err.replace("\r", "\n").splitlines() if ln.strip()]
+
+
+def _one_error(lines: list[str], path, *phrases) -> str:
+    """The error is the last line, the only error line, names `path`; no traceback."""
+    assert lines, "nothing on stderr"
+    assert lines[-1].startswith(f"jaxloc: error: {path}: "), lines
+    assert sum(ln.startswith("jaxloc: error:") for ln in lines) == 1, lines
+    assert not any("Traceback" in ln for ln in lines), lines
+    for p in phrases:
+        assert p in lines[-1], lines[-1]
+    return lines[-1]
+
+
+def _frames_csv(out: pathlib.Path) -> list[dict[str, str]]:
+    with open(out / "frames.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _no_nan(out: pathlib.Path) -> int:
+    """No NaN in any number of a run folder's text outputs; returns how many were read."""
+
+    def walk(v):
+        if isinstance(v, dict):
+            return sum(walk(x) for x in v.values())
+        if isinstance(v, list):
+            return sum(walk(x) for x in v)
+        if isinstance(v, float):
+            assert not math.isnan(v)
+            return 1
+        return 0
+
+    n = 0
+    for p in out.rglob("*"):
+        if p.is_file() and p.suffix in (".json", ".geojson"):
+            n += walk(json.loads(p.read_text()))
+        elif p.is_file() and p.suffix in (".tum", ".csv", ".partial"):
+            for tok in p.read_text().replace(",", " ").split():
+                try:
+                    v = float(tok)
+                except ValueError:
+                    continue
+                assert not math.isnan(v), p
+                n += 1
+    return n
+
+
+# --------------------------------------------------------------------------- output folders
+
+
+def _read_only(path: pathlib.Path, monkeypatch) -> None:
+    """Make `path` unwritable: chmod for a normal user; root writes through a chmod, so
+    there the OS's answer for that folder is made 'no'."""
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0:
+        path.chmod(0o555)
+        return
+    import jaxloc.io
+
+    real_access = os.access
+    real_probe = jaxloc.io._can_create
+    monkeypatch.setattr(jaxloc.io.os, "access", lambda p, mode, **kw: False if pathlib.Path(p) == path else real_access(p, mode, **kw))
+    monkeypatch.setattr(jaxloc.io, "_can_create", lambda d: False if pathlib.Path(d) == path else real_probe(d))
+
+
+@pytest.mark.parametrize("command", ["run", "eval"])
+@pytest.mark.parametrize("problem", ["file", "read_only", "not_empty", "parent_is_file"])
+def test_output_folder_is_checked_before_any_computation(seq, tmp_path, capsys, monkeypatch, command, problem):
+    import jaxloc.evaluate
+    import jaxloc.slam._run
+
+    def never(*a, **k):
+        raise AssertionError("computation started before the output folder was checked")
+
+    monkeypatch.setattr(jaxloc.slam._run, "run_method", never)
+    monkeypatch.setattr(jaxloc.evaluate, "plan_eval", never)
+    monkeypatch.setattr(jaxloc.evaluate, "ensure_suite", never)
+    out = tmp_path / "out"
+    phrase = {"file": "exists and is not a directory", "read_only": "not writable", "not_empty": "not empty",
+              "parent_is_file": "is a file, not a directory"}[problem]  # fmt: skip
+    if problem == "file":
+        out.write_text("a previous result\n")
+    elif problem == "read_only":
+        _read_only(out, monkeypatch)
+    elif problem == "not_empty":
+        out.mkdir()
+        (out / "trajectory.tum").write_text("0 0 0 0 0 0 0 1\n")
+    else:
+        out.write_text("x\n")
+        out = out / "sub"
+    argv = ["run", str(seq), "--config", str(_config(tmp_path))] if command == "run" else ["eval", str(seq), "--configs", str(_config(tmp_path))]
+    t0 = time.perf_counter()
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 2
+    assert time.perf_counter() - t0 < 5.0
+    _, lines = _err_lines(capsys)
+    msg = _one_error(lines, out, phrase)
+    if problem == "not_empty":
+        assert ("--resume or --overwrite" if command == "eval" else "--overwrite") in msg
+
+
+def test_overwrite_and_an_interrupted_runs_leftover(seq, tmp_path, capsys):
+    cfg = str(_config(tmp_path))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "trajectory.tum.partial").write_text("0.0 0 0 0 0 0 0 1\n")  # an interrupted run's rows
+    assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "12"]) == 0
+    assert not (out / "trajectory.tum.partial").exists()
+    assert len(read_tum(out / "trajectory.tum")) == 12
+    assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "12"]) == 2
+    assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "14", "--overwrite"]) == 0
+    assert len(read_tum(out / "trajectory.tum")) == 14
+
+
+# --------------------------------------------------------------------------- stalled camera
+
+
+def test_stalled_frames_are_flagged_and_carried_by_the_motion_model(seq, tmp_path, capsys):
+    """Frames 10-19 repeat frame 9 while the car drives at ~10 m/s: exactly those are
+    flagged, each gets the motion model's pose (no standstill), and a drive without a
+    stall gives the same trajectory with stall detection on or off."""
+    frozen = write_drive(tmp_path / "frozen", freeze=range(10, 20))
+    cfg = str(_config(tmp_path))
+    runs = {}
+    for name, path, extra in (("plain", seq, []), ("off", seq, ["--set", "frontend.stall_max_diff=0"]), ("frozen", frozen, [])):
+        out = tmp_path / f"out_{name}"
+        assert main(["run", str(path), "--config", cfg, "--out", str(out), "--no-progress", *extra]) == 0
+        runs[name] = (read_tum(out / "trajectory.tum"), _frames_csv(out), json.loads((out / "metrics.json").read_text()))
+    capsys.readouterr()
+    np.testing.assert_array_equal(runs["plain"][0].positions, runs["off"][0].positions)  # normal input: unchanged
+    assert runs["plain"][2]["stalled_frames"] == 0
+    rows = runs["frozen"][1]
+    stalled = [int(r["frame"]) for r in rows if r["stalled"] == "1"]
+    assert stalled == list(range(10, 20))
+    assert all(rows[k]["bad_frame"] == "1" for k in stalled) and runs["frozen"][2]["stalled_frames"] == 10
+    est = np.asarray(runs["frozen"][0].positions)
+    gt = np.asarray([np.asarray(T.translation()) for T in drive(N, FPS, braking=True)])
+    steps = np.linalg.norm(np.diff(est[9:21], axis=0), axis=1)
+    gt_steps = np.linalg.norm(np.diff(gt[9:21], axis=0), axis=1)
+    print("steps", steps.round(3), "gt", gt_steps.round(3))
+    assert np.all(steps > 0.8 * gt_steps)  # nothing stands still ...
+    assert np.abs(est[20] - est[19]).max() < 2 * gt_steps.max()  # ... and nothing jumps after it
+    assert np.linalg.norm(est[:N] - gt, axis=1).max() < 0.3
+
+
+@pytest.mark.slow
+def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
+    """The learned MDS on the KITTI clip with frames 1-10 repeating frame 0 (the camera
+    stalled for 1 s): ATE within 20 % of the run on the real frames (before stall
+    detection: 3.53 m against 0.76 m)."""
+    from jaxloc.slam import load_method_config
+    from jaxloc.slam._run import open_for_method, run_method
+
+    clip = shared_data / "kitti_clip"
+    stalled = tmp_path / "stalled"
+    for cam in ("image_0", "image_1"):
+        (stalled / cam).mkdir(parents=True)
+        for p in sorted((clip / cam).glob("*.png")):
+            k = int(p.stem)
+            os.symlink(clip / cam / ("000000.png" if 1 <= k <= 10 else p.name), stalled / cam / p.name)
+    for f in ("calib.txt", "times.txt", "poses.txt"):
+        shutil.copy(clip / f, stalled / f)
+    cfg = load_method_config(ROOT / "configs" / "mds.yaml")
+    m = {}
+    for name, path in (("real", clip), ("stalled", stalled)):
+        m[name] = run_method(open_for_method(path, cfg), cfg, tmp_path / name)
+    print({k: (v["ate_m"], v["stalled_frames"]) for k, v in m.items()})
+    assert m["real"]["stalled_frames"] == 0 and m["stalled"]["stalled_frames"] == 10
+    assert m["stalled"]["ate_m"] <= 1.2 * m["real"]["ate_m"]
+
+
+# --------------------------------------------------------------------------- failing runs
+
+
+def test_a_run_that_mostly_fails_warns_and_exits_3(tmp_path, capsys):
+    white = write_drive(tmp_path / "white", n=12, white=True)
+    out = tmp_path / "out"
+    code = main(["run", str(white), "--config", str(_config(tmp_path)), "--out", str(out), "--no-progress"])
+    assert code == EXIT_MOSTLY_FAILED == 3
+    _, lines = _err_lines(capsys)
+    assert lines[-1] == f"jaxloc: warning: {out}: 12 of 12 frames failed (bad input or tracking lost); their poses are the motion model's"
+    for f in ("trajectory.tum", "frames.csv", "metrics.json", "config.yaml", "trajectory.png"):
+        assert (out / f).is_file(), f
+    assert len(read_tum(out / "trajectory.tum")) == 12
+    assert _no_nan(out) > 12 * 8
+
+
+def test_a_decode_error_is_the_last_line_and_leaves_no_empty_partial(seq, tmp_path, capsys):
+    for bad_frame, rows_left in ((0, None), (27, 20)):
+        broken = tmp_path / f"broken{bad_frame}"
+        shutil.copytree(seq, broken)
+        png = broken / "image_0" / f"{bad_frame:06d}.png"
+        png.write_bytes(png.read_bytes()[:100])  # truncated
+        out = tmp_path / f"out{bad_frame}"
+        assert main(["run", str(broken), "--config", str(_config(tmp_path)), "--out", str(out)]) == 2  # with the progress bar
+        _, lines = _err_lines(capsys)
+        _one_error(lines, png, "truncated PNG")
+        partial = out / "trajectory.tum.partial"
+        if rows_left is None:
+            assert not partial.exists()
+        else:  # the frames before the bad one (at least the first chunk) are kept, whole
+            t = read_tum(partial)
+            assert len(t) >= rows_left and np.isfinite(np.asarray(t.positions)).all()
+
+
+# --------------------------------------------------------------------------- partial trajectory
+
+
+def test_the_partial_trajectory_grows_per_frame(seq, tmp_path):
+    from jaxloc.slam import load_method_config
+    from jaxloc.slam._run import open_for_method, run_method
+
+    cfg = load_method_config(_config(tmp_path))
+    out = tmp_path / "out"
+    seen = []
+
+    def progress(n):
+        p = out / "trajectory.tum.partial"
+        seen.append((n, len(p.read_text().splitlines()) if p.exists() else 0))
+
+    run_method(open_for_method(seq, cfg), cfg, out, progress=progress)
+    assert [n for n, _ in seen] == list(range(1, N + 1))  # once per frame, not per 20-frame chunk
+    assert all(rows == n for n, rows in seen)  # every finished frame is on disk
+
+
+def _parse_all(out: pathlib.Path) -> dict[str, int]:
+    """Parse every file in a run folder (temporary .tmp-* files excepted): each must be
+    complete. Returns {name: rows or 1}."""
+    from PIL import Image
+
+    seen = {}
+    for p in sorted(out.iterdir()):
+        if p.name.startswith(".tmp-"):
+            continue
+        if p.name in ("trajectory.tum", "trajectory.tum.partial"):
+            lines = p.read_text().splitlines()
+            assert lines and p.read_text().endswith("\n"), p
+            t = read_tum(p)
+            assert np.isfinite(np.asarray(t.positions)).all()
+            if p.name == "trajectory.tum":
+                assert len(t) == N
+            seen[p.name] = len(t)
+        elif p.name == "frames.csv":
+            rows = _frames_csv(out)
+            assert len(rows) == N and all(None not in r.values() and len(r) == 16 for r in rows)
+            seen[p.name] = len(rows)
+        elif p.suffix == ".json":
+            assert json.loads(p.read_text())["frames"] == N
+            seen[p.name] = 1
+        elif p.suffix == ".yaml":
+            assert yaml.safe_load(p.read_text())["name"] == "MDS"
+            seen[p.name] = 1
+        elif p.suffix == ".png":
+            with Image.open(p) as im:
+                im.load()
+            seen[p.name] = 1
+        else:
+            raise AssertionError(f"unexpected file {p}")
+    return seen
+
+
+@pytest.mark.slow
+def test_sigkill_at_any_moment_leaves_only_complete_files(seq, tmp_path):
+    cfg = str(_config(tmp_path))
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    argv = [sys.executable, "-m", "jaxloc", "run", str(seq), "--config", cfg, "--no-progress"]
+    t0 = time.perf_counter()
+    subprocess.run([*argv, "--out", str(tmp_path / "full")], check=True, env=env, capture_output=True, timeout=600)
+    full_s = time.perf_counter() - t0
+    assert set(_parse_all(tmp_path / "full")) == {"trajectory.tum", "frames.csv", "metrics.json", "config.yaml", "trajectory.png"}
+    rng = np.random.default_rng(16)
+    moments = np.sort(rng.uniform(0.3, 1.05, 5)) * full_s
+    print(f"full run {full_s:.1f} s; kills at", moments.round(2))
+    for k, at in enumerate(moments):
+        out = tmp_path / f"kill{k}"
+        proc = subprocess.Popen([*argv, "--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            proc.wait(timeout=at)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        seen = _parse_all(out) if out.exists() else {}
+        print(f"kill at {at:.2f} s (rc {proc.returncode}):", seen)
+
+
+# --------------------------------------------------------------------------- ground truth in every layout
+
+
+def test_ate_and_gt_read_every_layout_info_opens(shared_data, tmp_path, capsys):
+    from data_fixtures import write_robotcar_dir
+
+    calib = shared_data / "robotcar_calib"
+    t0 = 1_418_381_000_000_000  # µs; six frames at 16 Hz inside 50 Hz INS with a closed-form motion
+    img_us = t0 + 62_500 * np.arange(6)
+    ins_us = t0 - 40_000 + 20_000 * np.arange(22)
+    dt = (ins_us - t0) * 1e-6
+    ins = np.stack([5735000.0 + 8.0 * dt, 620000.0 + 3.0 * dt, -110.0 + 0.05 * dt, 0 * dt, 0 * dt, 0.4 + 0.2 * dt], axis=1)
+    write_robotcar_dir(tmp_path / "rc", img_us, ins_us, ins)
+    write_kitti_dir(tmp_path / "kitti", n=5)
+    cases = [(tmp_path / "kitti", []), (shared_data / "euroc_micro", []), (tmp_path / "rc", ["--models-dir", str(calib / "models")])]
+    for path, opts in cases:
+        assert main(["info", str(path), "--json", *opts]) == 0
+        info = json.loads(capsys.readouterr().out)
+        tum = tmp_path / f"{pathlib.Path(path).name}.tum"
+        assert main(["gt", str(path), "--out", str(tum), *opts]) == 0
+        gt = read_tum(tum)
+        assert len(gt) == info["frames"]
+        assert gt.path_length() == pytest.approx(info["gt_path_length_m"], rel=1e-6, abs=1e-9)
+        assert main(["ate", str(path), str(tum), "--align", "none", *opts]) == 0
+        assert float(capsys.readouterr().out.strip().splitlines()[-1]) < 1e-6
+    no_gt = write_kitti_dir(tmp_path / "nogt", n=4, poses=False)
+    assert main(["gt", str(no_gt), "--out", str(tmp_path / "x.tum")]) == 2
+    _one_error(_err_lines(capsys)[1], no_gt, "no ground truth")
+
+
+def test_timestamps_in_errors_are_plain_numbers(tmp_path, capsys):
+    seq_dir = write_kitti_dir(tmp_path / "seq", n=4)
+    (seq_dir / "times.txt").write_text("0.0\n1.0\n1.0\n2.0\n")
+    assert main(["info", str(seq_dir)]) == 2
+    msg = _one_error(_err_lines(capsys)[1], seq_dir / "times.txt", "duplicate")
+    assert msg.endswith("line 3: duplicate timestamp 1.0 (line 2 has 1.0); timestamps must strictly increase"), msg
+    tum = tmp_path / "t.tum"
+    tum.write_text("0.0 0 0 0 0 0 0 1\n1.5 0 0 0 0 0 0 1\n1.25 0 0 1 0 0 0 1\n")
+    assert main(["ate", str(tum), str(tum)]) == 2
+    msg = _one_error(_err_lines(capsys)[1], tum, "non-monotonic timestamp 1.25 (line 2 has 1.5)")
+    # the EuRoC / RobotCar loaders' check
+    from jaxloc.data._common import check_times
+    from jaxloc.errors import JaxlocError
+
+    with pytest.raises(JaxlocError) as e:
+        check_times(np.array([0.0, 1.0, 1.0]), "data.csv")
+    assert "line 3 (1.0) does not come after line 2 (1.0)" in e.value.problem, e.value.problem
