@@ -14,7 +14,10 @@
    state is fixed-size and frames stream: memory is O(1) in sequence length).
 
     .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
-        [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile]
+        [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
+
+``--rss-only`` runs part 4 alone (the learned source's 5 000 frames take hours on CPU;
+the speed parts are not needed for the memory figure).
 
 The last line is one JSON object with every figure.
 """
@@ -141,6 +144,7 @@ def main() -> None:
     ap.add_argument("--rss-frames", type=int, nargs=2, default=[1000, 4000])
     ap.add_argument("--skip-rss", action="store_true")
     ap.add_argument("--skip-profile", action="store_true")
+    ap.add_argument("--rss-only", action="store_true", help="only the peak-RSS part (4), for either source")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -150,14 +154,24 @@ def main() -> None:
 
     import jax
 
+    cache = pathlib.Path(args.cache)
+    h, w = args.height, args.width
+    report = {"device": jax.devices()[0].device_kind, "platform": platform.platform(), "jax": jax.__version__,
+              "cpu_count": os.cpu_count(), "source": args.source, "resolution": [h, w]}  # fmt: skip
+    if not args.rss_only:
+        seq_dir = _analytic_sequence(cache / f"analytic_{h}x{w}_{args.frames + 32}", args.frames + 32, h, w)
+        _speed(args, seq_dir, report)
+    if not args.skip_rss:
+        _rss(args, cache, report)
+    print(json.dumps(report))
+
+
+def _speed(args, seq_dir: pathlib.Path, report: dict) -> None:
+    """Parts 1-3: ms/frame of MDS and MDS+CGRP+H, the GRP+H overhead, the profile."""
     from jaxloc.slam import load_method_config, run_sequence
     from jaxloc.slam._run import open_for_method
 
-    cache = pathlib.Path(args.cache)
     h, w = args.height, args.width
-    seq_dir = _analytic_sequence(cache / f"analytic_{h}x{w}_{args.frames + 32}", args.frames + 32, h, w)
-    report = {"device": jax.devices()[0].device_kind, "platform": platform.platform(), "jax": jax.__version__,
-              "cpu_count": os.cpu_count(), "source": args.source, "resolution": [h, w]}  # fmt: skip
     times = {}
     for name in ("mds", "mds_cgrp_h"):
         cfg = load_method_config(ROOT / "configs" / f"{name}.yaml", [f"source={args.source}", f"height={h}", f"width={w}"])
@@ -190,19 +204,22 @@ def main() -> None:
         for k, v in prof.items():
             print(f"  {k:16s} {v:8.2f}")
         report["profile_ms"] = prof
-    if not args.skip_rss:
-        rss = {}
-        for n in args.rss_frames:
-            d = _analytic_sequence(cache / f"analytic_{h}x{w}_{n}", n, h, w)
-            cmd = [sys.executable, __file__, "--rss-child", str(d), args.source, "--height", str(h), "--width", str(w)]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
-            rss[n] = json.loads(out)
-            print(f"{n} frames: peak RSS {rss[n]['peak_rss_mb']:.0f} MB, {rss[n]['ms_per_frame']:.1f} ms/frame")
-        a, b = args.rss_frames
-        report["peak_rss_mb"] = {str(k): v["peak_rss_mb"] for k, v in rss.items()}
-        report["rss_ratio"] = rss[b]["peak_rss_mb"] / rss[a]["peak_rss_mb"]
-        print(f"RSS ratio {b}/{a} frames: {report['rss_ratio']:.3f} (must be <= 1.05)")
-    print(json.dumps(report))
+
+
+def _rss(args, cache: pathlib.Path, report: dict) -> None:
+    """Part 4: peak RSS over two sequence lengths, each in a fresh subprocess."""
+    h, w = args.height, args.width
+    rss = {}
+    for n in args.rss_frames:
+        d = _analytic_sequence(cache / f"analytic_{h}x{w}_{n}", n, h, w)
+        cmd = [sys.executable, __file__, "--rss-child", str(d), args.source, "--height", str(h), "--width", str(w)]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
+        rss[n] = json.loads(out)
+        print(f"{n} frames: peak RSS {rss[n]['peak_rss_mb']:.0f} MB, {rss[n]['ms_per_frame']:.1f} ms/frame")
+    a, b = args.rss_frames
+    report["peak_rss_mb"] = {str(k): v["peak_rss_mb"] for k, v in rss.items()}
+    report["rss_ratio"] = rss[b]["peak_rss_mb"] / rss[a]["peak_rss_mb"]
+    print(f"RSS ratio {b}/{a} frames: {report['rss_ratio']:.3f} (must be <= 1.05)")
 
 
 if __name__ == "__main__":

@@ -226,9 +226,10 @@ def test_stalled_frames_are_flagged_and_carried_by_the_motion_model(seq, tmp_pat
 
 @pytest.mark.slow
 def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
-    """The learned MDS on the KITTI clip with frames 1-10 repeating frame 0 (the camera
-    stalled for 1 s): ATE within 20 % of the run on the real frames (before stall
-    detection: 3.53 m against 0.76 m)."""
+    """The learned MDS on the KITTI clip with frames 20-29 repeating frame 19 (the camera
+    stalled for 1 s at ~12 m/s): ATE within 20 % of the run on the real frames (measured:
+    0.57 m against 0.76 m; without stall detection 3.45 m). A stall from frame 1 on is
+    not covered: the motion model has seen no motion yet, so it cannot carry the pose."""
     from jaxloc.slam import load_method_config
     from jaxloc.slam._run import open_for_method, run_method
 
@@ -238,7 +239,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
         (stalled / cam).mkdir(parents=True)
         for p in sorted((clip / cam).glob("*.png")):
             k = int(p.stem)
-            os.symlink(clip / cam / ("000000.png" if 1 <= k <= 10 else p.name), stalled / cam / p.name)
+            os.symlink(clip / cam / ("000019.png" if 20 <= k <= 29 else p.name), stalled / cam / p.name)
     for f in ("calib.txt", "times.txt", "poses.txt"):
         shutil.copy(clip / f, stalled / f)
     cfg = load_method_config(ROOT / "configs" / "mds.yaml")
@@ -340,28 +341,43 @@ def _parse_all(out: pathlib.Path) -> dict[str, int]:
     return seen
 
 
+def _wait_for(path: pathlib.Path, proc: subprocess.Popen, timeout: float = 600.0) -> bool:
+    """Poll (every 5 ms) until `path` exists; False if `proc` ends first."""
+    end = time.perf_counter() + timeout
+    while not path.exists():
+        if proc.poll() is not None or time.perf_counter() > end:
+            return False
+        time.sleep(0.005)
+    return True
+
+
 @pytest.mark.slow
 def test_sigkill_at_any_moment_leaves_only_complete_files(seq, tmp_path):
+    """A full run, then 5 runs SIGKILLed at random moments of the phase in which files
+    are written (from the first partial row to the end, measured on the full run): every
+    file left parses as complete."""
     cfg = str(_config(tmp_path))
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     argv = [sys.executable, "-m", "jaxloc", "run", str(seq), "--config", cfg, "--no-progress"]
-    t0 = time.perf_counter()
-    subprocess.run([*argv, "--out", str(tmp_path / "full")], check=True, env=env, capture_output=True, timeout=600)
-    full_s = time.perf_counter() - t0
-    assert set(_parse_all(tmp_path / "full")) == {"trajectory.tum", "frames.csv", "metrics.json", "config.yaml", "trajectory.png"}
-    rng = np.random.default_rng(16)
-    moments = np.sort(rng.uniform(0.3, 1.05, 5)) * full_s
-    print(f"full run {full_s:.1f} s; kills at", moments.round(2))
-    for k, at in enumerate(moments):
+    full = tmp_path / "full"
+    proc = subprocess.Popen([*argv, "--out", str(full)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert _wait_for(full / "trajectory.tum.partial", proc)
+    t_first = time.perf_counter()
+    assert proc.wait(timeout=600) == 0
+    phase = time.perf_counter() - t_first
+    assert set(_parse_all(full)) == {"trajectory.tum", "frames.csv", "metrics.json", "config.yaml", "trajectory.png"}
+    delays = np.sort(np.random.default_rng(16).uniform(0.0, phase, 5))
+    print(f"writing phase {phase:.2f} s; kills at", delays.round(3), "s after the first row")
+    left = []
+    for k, d in enumerate(delays):
         out = tmp_path / f"kill{k}"
-        proc = subprocess.Popen([*argv, "--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            proc.wait(timeout=at)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGKILL)
-            proc.wait()
-        seen = _parse_all(out) if out.exists() else {}
-        print(f"kill at {at:.2f} s (rc {proc.returncode}):", seen)
+        proc = subprocess.Popen([*argv, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if _wait_for(out / "trajectory.tum.partial", proc):
+            time.sleep(d)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        left.append(_parse_all(out))
+        print(f"killed {d:.3f} s after the first row (rc {proc.returncode}):", left[-1])
+    assert any("trajectory.tum.partial" in s_ for s_ in left)  # some kill fell inside the frame loop
 
 
 # --------------------------------------------------------------------------- ground truth in every layout
