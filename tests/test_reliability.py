@@ -427,3 +427,116 @@ def test_timestamps_in_errors_are_plain_numbers(tmp_path, capsys):
     with pytest.raises(JaxlocError) as e:
         check_times(np.array([0.0, 1.0, 1.0]), "data.csv")
     assert "line 3 (1.0) does not come after line 2 (1.0)" in e.value.problem, e.value.problem
+
+
+# --------------------------------------------------------------------------- the bad-input matrix
+
+
+def _copy(seq: pathlib.Path, tmp: pathlib.Path) -> pathlib.Path:
+    d = tmp / "seq"
+    shutil.copytree(seq, d)
+    return d
+
+
+def _truncate(p: pathlib.Path) -> pathlib.Path:
+    p.write_bytes(p.read_bytes()[:100])
+    return p
+
+
+def _case_missing_seq(tmp, seq):
+    return ["run", str(tmp / "nope"), "--config", str(_config(tmp))], tmp / "nope", "no such file or directory"
+
+
+def _case_seq_is_file(tmp, seq):
+    return ["run", str(seq / "calib.txt"), "--config", str(_config(tmp))], seq / "calib.txt", "not a directory"
+
+
+def _case_missing_calib(tmp, seq):
+    d = _copy(seq, tmp)
+    (d / "calib.txt").unlink()
+    return ["run", str(d), "--config", str(_config(tmp))], d / "calib.txt", "missing calibration"
+
+
+def _case_corrupt_png(tmp, seq):
+    d = _copy(seq, tmp)
+    return ["run", str(d), "--config", str(_config(tmp))], _truncate(d / "image_1" / "000003.png"), "truncated PNG"
+
+
+def _case_duplicate_time(tmp, seq):
+    d = _copy(seq, tmp)
+    t = (d / "times.txt").read_text().splitlines()
+    t[2] = t[1]
+    (d / "times.txt").write_text("\n".join(t) + "\n")
+    return ["run", str(d), "--config", str(_config(tmp))], d / "times.txt", f"duplicate timestamp {float(t[1])!r} (line 2"
+
+
+def _case_unknown_config_key(tmp, seq):
+    cfg = _config(tmp, frontend_typo=1)
+    return ["run", str(seq), "--config", str(cfg)], cfg, "frontend_typo"
+
+
+def _case_grp_without_route(tmp, seq):
+    return ["run", str(seq), "--config", str(_config(tmp, grp={"enabled": True}))], seq, "no route"
+
+
+def _case_bad_latlon(tmp, seq):
+    return ["run", str(seq), "--config", str(_config(tmp)), "--start-latlon", "north"], "--start-latlon", "expected LAT,LON"
+
+
+def _case_run_out_is_file(tmp, seq):
+    (tmp / "o").write_text("x\n")
+    return ["run", str(seq), "--config", str(_config(tmp)), "--out", str(tmp / "o")], tmp / "o", "not a directory"
+
+
+def _case_run_out_not_empty(tmp, seq):
+    (tmp / "o").mkdir()
+    (tmp / "o" / "frames.csv").write_text("frame\n")
+    return ["run", str(seq), "--config", str(_config(tmp)), "--out", str(tmp / "o")], tmp / "o", "--overwrite"
+
+
+def _case_eval_out_is_file(tmp, seq):
+    (tmp / "o").write_text("x\n")
+    return ["eval", str(seq), "--configs", str(_config(tmp)), "--out", str(tmp / "o")], tmp / "o", "not a directory"
+
+
+def _case_eval_out_not_empty(tmp, seq):
+    (tmp / "o").mkdir()
+    (tmp / "o" / "results.csv").write_text("method\n")
+    return ["eval", str(seq), "--configs", str(_config(tmp)), "--out", str(tmp / "o")], tmp / "o", "--resume or --overwrite"
+
+
+def _case_ate_gt_without_gt(tmp, seq):
+    d = write_kitti_dir(tmp / "nogt", n=4, poses=False)
+    return ["ate", str(d), str(tmp / "est.tum")], d, "no ground truth"
+
+
+def _case_ate_garbage_est(tmp, seq):
+    (tmp / "est.tum").write_text("this is not a trajectory\n")
+    return ["ate", str(seq), str(tmp / "est.tum")], tmp / "est.tum", ""
+
+
+def _case_gt_without_gt(tmp, seq):
+    d = write_kitti_dir(tmp / "nogt", n=4, poses=False)
+    return ["gt", str(d), "--out", str(tmp / "gt.tum")], d, "no ground truth"
+
+
+MATRIX = {k[len("_case_"):]: v for k, v in dict(globals()).items() if k.startswith("_case_")}
+
+
+@pytest.mark.parametrize("case", sorted(MATRIX))
+def test_bad_input_matrix(seq, tmp_path, capsys, case):
+    """Each bad input: exit 2, one `jaxloc: error:` line naming the file, the last line
+    (progress bar closed first), no traceback, no NaN in whatever was written."""
+    argv, path, phrase = MATRIX[case](tmp_path, seq)
+    if argv[0] == "run" and "--out" not in argv:
+        argv = [*argv, "--out", str(tmp_path / "o")]
+    if argv[0] in ("run", "eval") and case != "corrupt_png":  # the decode error is checked with the progress bar on
+        argv = [*argv, "--no-progress"]
+    code = main(argv)
+    _, lines = _err_lines(capsys)
+    assert code == 2, lines
+    _one_error(lines, path, phrase)
+    if (tmp_path / "o").is_dir():
+        _no_nan(tmp_path / "o")
+    if case == "corrupt_png":  # frames 0-2 were read in the same chunk: nothing was computed, no file left
+        assert not (tmp_path / "o" / "trajectory.tum.partial").exists()
