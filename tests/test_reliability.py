@@ -540,3 +540,18 @@ def test_bad_input_matrix(seq, tmp_path, capsys, case):
         _no_nan(tmp_path / "o")
     if case == "corrupt_png":  # frames 0-2 were read in the same chunk: nothing was computed, no file left
         assert not (tmp_path / "o" / "trajectory.tum.partial").exists()
+
+
+def test_a_write_refused_mid_run_is_one_line(seq, tmp_path, capsys, monkeypatch):
+    """A write the up-front check could not foresee (here: the disk fills at the first
+    final file) is one line naming the file, exit 2."""
+    import jaxloc.data._trajectory as traj
+
+    def full_disk(path, text):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(traj, "atomic_write_text", full_disk)
+    out = tmp_path / "o"
+    assert main(["run", str(seq), "--config", str(_config(tmp_path)), "--out", str(out), "--no-progress", "--max-frames", "8"]) == 2
+    _one_error(_err_lines(capsys)[1], out / "trajectory.tum", "no space left on device")
+    assert len(read_tum(out / "trajectory.tum.partial")) == 8  # the computed poses are kept

@@ -74,6 +74,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except JaxlocError as e:
         print(f"jaxloc: error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as e:
+        # a file system that refuses a write the checks could not foresee (disk full, a
+        # folder made read-only mid-run): still one line naming the file, not a traceback
+        if e.filename is None:
+            raise
+        print(f"jaxloc: error: {e.filename}: {(e.strerror or str(e)).lower()}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("jaxloc: interrupted", file=sys.stderr)
         return 130

@@ -160,7 +160,7 @@ class _PartialTrajectory:
 
     The file is created by renaming a temporary file holding the first rows into place
     (so it never exists empty), later rows are appended with one ``os.write`` each (a
-    SIGKILL falls between two writes, never inside one) and fsynced. Nothing is created
+    signal does not split a write of a few hundred bytes to a local file) and fsynced. Nothing is created
     when no frame finishes (a run that fails at its first frame leaves no file).
     """
 
