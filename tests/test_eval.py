@@ -265,7 +265,8 @@ def test_suite_sequences_subset(scene, evaluated, tmp_path, monkeypatch, capsys)
     suite = tmp_path / "two.yaml"
     suite.write_text(f"name: two\nconfigs: [{MDS}]\nthresholds: [0.6]\nsequences:\n  - {{name: a, path: {scene}}}\n  - {{name: b, path: {scene}}}\n")
     (tmp_path / "o" / "runs" / "b" / "MDS").mkdir(parents=True)
-    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--no-progress", "--no-plots", *overrides()]
+    # the folder the fake run writes into exists already: --overwrite lets eval use it
+    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--overwrite", "--no-progress", "--no-plots", *overrides()]
     assert main([*args, "--sequences", "b"]) == 0
     assert ran == ["b"] and {r["sequence"] for r in read_results_csv(tmp_path / "o" / "results.csv")} == {"b"}
     assert main([*args, "--sequences", "zz"]) == 2

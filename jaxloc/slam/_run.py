@@ -274,6 +274,7 @@ def write_outputs(
         "resolved_config": config_to_dict(cfg),
     }
     metrics.update(trajectory_metrics(seq, est))
-    write_geojson(out / "trajectory.geojson", loaded_route, np.asarray(est.positions), f"{cfg.name} estimate")
+    if not write_geojson(out / "trajectory.geojson", loaded_route, np.asarray(est.positions), f"{cfg.name} estimate"):
+        (out / "trajectory.geojson").unlink(missing_ok=True)  # an earlier run's (--overwrite) would not be this one's
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=str) + "\n")
     return metrics
