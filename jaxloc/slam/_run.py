@@ -5,8 +5,8 @@ contract): ``trajectory.tum`` (a row per input frame), ``frames.csv`` (per-frame
 record: keyframes, confidence, threshold, mode, flags), ``metrics.json``,
 ``trajectory.png``, ``config.yaml`` (the resolved config) and, with a route,
 ``trajectory.geojson``. While running, ``trajectory.tum.partial`` grows by one TUM row
-per frame (each row one ``write`` and an fsync; per chunk with the scan driver), so an
-interrupted run loses nothing already computed. Every file in the folder is at any
+per frame (one ``write`` each, fsynced at most once a second; per chunk with the scan
+driver), so an interrupted run loses nothing already computed. Every file in the folder is at any
 moment absent or complete, even after a SIGKILL: the partial file appears (renamed into
 place) with its first rows, rows are appended whole, the final files are written to a
 ``.tmp-*`` file and renamed, and the partial file goes only once they all exist. A run
@@ -160,13 +160,18 @@ class _PartialTrajectory:
 
     The file is created by renaming a temporary file holding the first rows into place
     (so it never exists empty), later rows are appended with one ``os.write`` each (a
-    signal does not split a write of a few hundred bytes to a local file) and fsynced. Nothing is created
+    signal does not split a write of a few hundred bytes to a local file). A killed
+    process loses nothing written (the kernel holds it); against a power cut the file is
+    fsynced at most once a second (`fsync_s`), not per frame — an fsync can cost
+    milliseconds, a frame of the oracle source takes ~17. Nothing is created
     when no frame finishes (a run that fails at its first frame leaves no file).
     """
 
-    def __init__(self, path: pathlib.Path):
+    def __init__(self, path: pathlib.Path, fsync_s: float = 1.0):
         self.path = path
+        self.fsync_s = fsync_s
         self._fd: int | None = None
+        self._synced = 0.0
 
     def __enter__(self) -> "_PartialTrajectory":
         return self
@@ -181,13 +186,16 @@ class _PartialTrajectory:
             _write_all(fd, data)
             os.fsync(fd)
             os.replace(tmp, self.path)
-            self._fd = fd
+            self._fd, self._synced = fd, time.monotonic()
             return
         _write_all(self._fd, data)
-        os.fsync(self._fd)
+        if time.monotonic() - self._synced >= self.fsync_s:
+            os.fsync(self._fd)
+            self._synced = time.monotonic()
 
     def __exit__(self, *exc) -> None:
         if self._fd is not None:
+            os.fsync(self._fd)
             os.close(self._fd)
             self._fd = None
 
