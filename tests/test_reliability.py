@@ -505,6 +505,16 @@ def _case_eval_out_not_empty(tmp, seq):
     return ["eval", str(seq), "--configs", str(_config(tmp)), "--out", str(tmp / "o")], tmp / "o", "--resume or --overwrite"
 
 
+def _case_sweep_out_is_file(tmp, seq):
+    (tmp / "o").write_text("x\n")
+    return ["sweep", str(seq), "--config", str(_config(tmp)), "--grid", "cgrp_factor=0.5", "--out", str(tmp / "o")], tmp / "o", "not a directory"
+
+
+def _case_demo_out_is_file(tmp, seq):
+    (tmp / "o").write_text("x\n")
+    return ["demo", "--out", str(tmp / "o")], tmp / "o", "not a directory"
+
+
 def _case_ate_gt_without_gt(tmp, seq):
     d = write_kitti_dir(tmp / "nogt", n=4, poses=False)
     return ["ate", str(d), str(tmp / "est.tum")], d, "no ground truth"
@@ -530,7 +540,7 @@ def test_bad_input_matrix(seq, tmp_path, capsys, case):
     argv, path, phrase = MATRIX[case](tmp_path, seq)
     if argv[0] == "run" and "--out" not in argv:
         argv = [*argv, "--out", str(tmp_path / "o")]
-    if argv[0] in ("run", "eval") and case != "corrupt_png":  # the decode error is checked with the progress bar on
+    if argv[0] in ("run", "eval", "sweep", "demo") and case != "corrupt_png":  # the decode error is checked with the progress bar on
         argv = [*argv, "--no-progress"]
     code = main(argv)
     _, lines = _err_lines(capsys)
