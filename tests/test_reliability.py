@@ -26,7 +26,7 @@ import yaml
 from data_fixtures import write_kitti_dir
 from jaxloc import geometry as g
 from jaxloc.cli.main import EXIT_MOSTLY_FAILED, main
-from jaxloc.data import SequenceWriter, read_trajectory, read_tum
+from jaxloc.data import SequenceWriter, read_tum
 from jaxloc.slam import write_depth
 from slam_scene import drive, scene_invdepth, textures
 
