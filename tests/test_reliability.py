@@ -185,8 +185,9 @@ def test_overwrite_and_an_interrupted_runs_leftover(seq, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
     (out / "trajectory.tum.partial").write_text("0.0 0 0 0 0 0 0 1\n")  # an interrupted run's rows
+    (out / ".tmp-abc123frames.csv").write_text("frame,t\n0,")  # and a half-written file of a killed one
     assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "12"]) == 0
-    assert not (out / "trajectory.tum.partial").exists()
+    assert not (out / "trajectory.tum.partial").exists() and not list(out.glob(".tmp-*"))
     assert len(read_tum(out / "trajectory.tum")) == 12
     assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "12"]) == 2
     assert main(["run", str(seq), "--config", cfg, "--out", str(out), "--no-progress", "--max-frames", "14", "--overwrite"]) == 0

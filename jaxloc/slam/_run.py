@@ -135,6 +135,8 @@ def run_method(
     out.mkdir(parents=True, exist_ok=True)
     partial = out / PARTIAL_NAME
     partial.unlink(missing_ok=True)  # an earlier interrupted run's rows are not this run's
+    for tmp in out.glob(".tmp-*"):  # half-written files of a killed run (atomic writes' temporaries)
+        tmp.unlink(missing_ok=True)
     route = loaded_route.route if loaded_route is not None else None
     t_start = time.perf_counter()
     with _PartialTrajectory(partial) as writer:
