@@ -243,9 +243,10 @@ def test_resume_keeps_finished_runs_and_reruns_changed_ones(scene, evaluated, tm
     ran.clear()
     assert main([*args, "--resume", *overrides(SETS + ["heuristics.max_gap_s=0.3"])]) == 0
     assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
-    # without --resume everything runs again
+    # a non-empty folder needs --resume or --overwrite; with --overwrite everything runs again
     ran.clear()
-    assert main([*args, *overrides()]) == 0
+    assert main([*args, *overrides()]) == 2 and ran == []
+    assert main([*args, "--overwrite", *overrides()]) == 0
     assert sorted(ran) == ["MDS", "MDS", "MDS+CGRP+H"]
 
 
@@ -264,7 +265,8 @@ def test_suite_sequences_subset(scene, evaluated, tmp_path, monkeypatch, capsys)
     suite = tmp_path / "two.yaml"
     suite.write_text(f"name: two\nconfigs: [{MDS}]\nthresholds: [0.6]\nsequences:\n  - {{name: a, path: {scene}}}\n  - {{name: b, path: {scene}}}\n")
     (tmp_path / "o" / "runs" / "b" / "MDS").mkdir(parents=True)
-    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--no-progress", "--no-plots", *overrides()]
+    # the folder the fake run writes into exists already: --overwrite lets eval use it
+    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--overwrite", "--no-progress", "--no-plots", *overrides()]
     assert main([*args, "--sequences", "b"]) == 0
     assert ran == ["b"] and {r["sequence"] for r in read_results_csv(tmp_path / "o" / "results.csv")} == {"b"}
     assert main([*args, "--sequences", "zz"]) == 2

@@ -7,7 +7,12 @@ ROS 1 / ROS 2 bags).
 
 from jaxloc.data._calib import StereoCalibration as StereoCalibration, read_stereo_calibration as read_stereo_calibration
 from jaxloc.data._common import SequenceWarning as SequenceWarning
-from jaxloc.data._detect import FORMATS as FORMATS, detect_format as detect_format, open_sequence as open_sequence
+from jaxloc.data._detect import (
+    FORMATS as FORMATS,
+    detect_format as detect_format,
+    open_sequence as open_sequence,
+    sequence_ground_truth as sequence_ground_truth,
+)
 from jaxloc.data._sequence import (
     FrameChunk as FrameChunk,
     SequenceSource as SequenceSource,
