@@ -1,4 +1,7 @@
-"""``jaxloc run SEQ_DIR --config METHOD.yaml``: localize one sequence (DESIGN.md contract)."""
+"""``jaxloc run SEQ_DIR --config METHOD.yaml``: localize one sequence.
+
+The contract: docs/design.md, "Command-line contract"; outputs: docs/formats.md, "Run folder".
+"""
 
 from __future__ import annotations
 

@@ -30,7 +30,7 @@ __all__ = [
     "ROUTE_NAMES",
 ]
 
-# Route files a sequence directory may carry, in order of preference (DESIGN.md).
+# Route files a sequence directory may carry, in order of preference (docs/formats.md, "Routes").
 ROUTE_NAMES = ("route.geojson", "route.gpx", "route.json")
 
 

@@ -3,7 +3,7 @@
 Everything here is NumPy float64 and never jitted: trajectories are what the pipeline
 writes and what the metrics read, and UNIX timestamps lose milliseconds in float32.
 
-Formats (see ``FORMATS.md``):
+Formats (see ``docs/formats.md``, "Trajectories"):
 
 - TUM: ``t tx ty tz qx qy qz qw`` per line, ``#`` comments; whitespace or comma separated.
 - KITTI odometry: 12 floats per line = row-major 3×4 ``T_world_cam0``; times in ``times.txt``.

@@ -1,6 +1,6 @@
 """Route files → WGS84 (lat, lon) vertices, each format's quirks in one place.
 
-Formats (FORMATS.md, "Global reference path"): GeoJSON ``LineString`` / ``MultiLineString``
+Formats (docs/formats.md, "Routes"): GeoJSON ``LineString`` / ``MultiLineString``
 or a ``Feature`` / ``FeatureCollection`` holding one (``[lon, lat]`` order), GPX tracks or
 routes (gpxpy), an OSRM route response (``routes[0].geometry`` as an encoded polyline of
 precision 5 or 6, or as GeoJSON), and CSV with a ``lat,lon`` header. Every problem is a

@@ -1,7 +1,7 @@
 """One method on one sequence, end to end, with every output written safely.
 
-Used by ``jaxloc run`` and by batch evaluation. Outputs (DESIGN.md, command-line
-contract): ``trajectory.tum`` (a row per input frame), ``frames.csv`` (per-frame
+Used by ``jaxloc run`` and by batch evaluation. Outputs (docs/formats.md, "Run
+folder"): ``trajectory.tum`` (a row per input frame), ``frames.csv`` (per-frame
 record: keyframes, confidence, threshold, mode, flags), ``metrics.json``,
 ``trajectory.png``, ``config.yaml`` (the resolved config) and, with a route,
 ``trajectory.geojson``. While running, ``trajectory.tum.partial`` grows chunk by chunk

@@ -1,6 +1,6 @@
 """The pure VO step: one frame in, the new state and a :class:`FrameOutput` out.
 
-Per frame (DESIGN.md, "The scanned pipeline"):
+Per frame (docs/design.md, "The scanned pipeline"):
 
 1. **Encode** the stereo pair (correspondence source features).
 2. **Motion filter / tracking**: an edge from the newest keyframe to the frame; its first

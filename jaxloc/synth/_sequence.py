@@ -1,8 +1,9 @@
 """Render a whole synthetic drive and write it in jaxloc's sequence format.
 
-Output folder (DESIGN.md): ``image_0/`` ``image_1/`` (8-bit PNG), ``calib.txt``,
-``times.txt``, ``poses.txt`` (T_world_cam0, first = identity), ``meta.json``, plus
-``depth_0/NNNNNN.png`` (16-bit, left z-depth × 256, 0 = sky, as KITTI's depth maps),
+Output folder (docs/formats.md, "Synthetic sequences"): ``image_0/`` ``image_1/``
+(8-bit PNG), ``calib.txt``, ``times.txt``, ``poses.txt`` (T_world_cam0, first =
+identity), ``meta.json``, plus ``depth_0/NNNNNN.png`` (16-bit, left z-depth × 256,
+0 = sky, as KITTI's depth maps),
 ``route.geojson`` and ``route.gpx``, ``map.osm`` (the city's roads as an OpenStreetMap
 extract, :mod:`jaxloc.synth._osm`) and, on request, ``preview.png``. The route is the
 road centreline of the driven route (``route_source="centreline"``) or what
