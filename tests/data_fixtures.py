@@ -11,7 +11,7 @@ import pathlib
 import cv2
 import numpy as np
 
-# The RobotCar INS file header exactly as the SDK's gps/ins.csv has it (FORMATS.md).
+# The RobotCar INS file header exactly as the SDK's gps/ins.csv has it (docs/formats.md).
 INS_HEADER = (
     "timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
     "velocity_north,velocity_east,velocity_down,roll,pitch,yaw"

@@ -55,7 +55,7 @@ def test_opencv_bayer_code_for_gbrg():
     for (i, j), c in colours.items():
         bgr[16 * i : 16 * i + 16, 16 * j : 16 * j + 16] = c
     raw = mosaic_gbrg(bgr)
-    assert BAYER_GBRG_TO_BGR == cv2.COLOR_BayerGR2BGR  # FORMATS.md's claim, verified below
+    assert BAYER_GBRG_TO_BGR == cv2.COLOR_BayerGR2BGR  # docs/formats.md's claim, verified below
     out = demosaic_gbrg(raw).astype(int)
     wrong = cv2.cvtColor(raw, cv2.COLOR_BayerGB2BGR).astype(int)
     for (i, j), c in colours.items():
