@@ -1,4 +1,4 @@
-"""Benchmark: the scanned VO pipeline (issues 6 and 7).
+"""Benchmark: the scanned VO pipeline.
 
 1. **Speed** — ms/frame and frames/s of one method at a working resolution (default
    192×640), compile time separate, for the learned source (or `--source oracle`), on a

@@ -1,7 +1,8 @@
 """jaxloc: dense, differentiable stereo visual SLAM in JAX that stays localized in rain.
 
-Subpackages (see the README's architecture section): ``geometry``, ``image``, ``data``,
-``synth``, ``net``, ``ba``, ``slam``, ``grp``, ``heuristics``, ``metrics``, ``cli``.
+Subpackages (docs/design.md): ``geometry``, ``image``, ``data``, ``classical``, ``synth``,
+``net``, ``ba``, ``slam``, ``grp``, ``heuristics``, ``metrics``, ``baselines``,
+``evaluate``, ``osm``, ``viz``, ``cli``.
 """
 
 __version__ = "0.1.0"

@@ -73,7 +73,7 @@ class GrpConfig:
 
     Route preparation (host side, metres):
 
-    - `spacing_m`: densified point spacing, at most this (m). Issue: ≤ 0.5 m.
+    - `spacing_m`: densified point spacing, at most this (m). The GRP matches to this resolution.
     - `smooth_window_m`: moving-average window length along the route (m); 0 disables.
     - `max_points`: padded route length N (static shape); 0 = the next power of two
       ≥ the route's own length (≥ 256).

@@ -1,4 +1,4 @@
-"""Correspondence sources behind one interface: the learned update operator, or an oracle.
+"""Correspondence sources behind one interface: learned, classical (OpenCV) or an oracle.
 
 A source turns frames into per-keyframe *features* (any pytree, stacked in the keyframe
 buffer), builds per-edge state for a batch of edges, and revises target coordinates:

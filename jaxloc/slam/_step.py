@@ -3,12 +3,15 @@
 Per frame (docs/design.md, "The scanned pipeline"):
 
 1. **Encode** the stereo pair (correspondence source features).
-2. **Motion filter / tracking**: an edge from the newest keyframe to the frame; its first
-   update at identity flow gives the mean flow (1/8 px) and the frame's mean confidence;
-   further iterations refine the target and a motion-only BA against the keyframe's
-   depth gives the frame's pose. Every input frame gets a pose this way — causal, so a
-   pose is final as soon as its frame is processed (SE3 interpolation between keyframes
-   would need the next keyframe, i.e. look-ahead the online localizer does not have).
+2. **Motion filter / tracking**: an edge from the newest keyframe to the frame, started
+   from the flow the constant-velocity prediction induces through the keyframe's depth;
+   rounds of source updates and a motion-only BA against the keyframe's depth give the
+   frame's pose. The keyframe decision's mean flow (`frontend.motion_filter`) is DROID's
+   first update at identity, the source's tracked flow, or the flow the tracked pose
+   induces, in the unit of `flow_ref_width`. Every input frame gets a pose this way —
+   causal, so a pose is final as soon as its frame is processed (SE3 interpolation
+   between keyframes would need the next keyframe, i.e. look-ahead the online localizer
+   does not have).
 3. **Keyframe decision**: mean flow above the threshold (fixed, or the heuristics'
    confidence-scaled one; rest, low-confidence mode and the max-gap rule included).
 4. **Keyframe**: anticipate its pose (GRP at turns, constant velocity otherwise, when
@@ -236,9 +239,11 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     Tracking starts from the flow the constant-velocity prediction induces through the
     keyframe's depth, so the operator only revises the residual motion; `track_rounds`
     rounds of (`track_iters` updates, motion-only BA), each round restarting the updates
-    from the flow induced by the last BA pose, as the keyframe window alternates. The
-    motion filter's mean flow is, by `frontend.motion_filter`, DROID's first update at
-    identity ("identity": one extra update) or the tracked flow ("tracked").
+    from the flow induced by the last BA pose, as the keyframe window alternates (with
+    `robust_px`, rounds after the first reweight by the residual). The motion filter's
+    mean flow is, by `frontend.motion_filter`, DROID's first update at identity
+    ("identity": one extra update), the tracked flow ("tracked") or the flow the tracked
+    pose induces ("induced").
     """
     cfg = pipe.cfg
     buf = state.buf
