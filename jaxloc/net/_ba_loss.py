@@ -1,7 +1,7 @@
 """DROID-SLAM's training losses through bundle adjustment.
 
-A window of F stereo frames (poses and depth from the rain-city renderer, or from the classical teachers of a real-video bank) is run as
-the VO runs it: all temporal edges within `radius` frames plus each frame's stereo
+A window of F stereo frames (poses and depth from the rain-city renderer, or from the
+classical teachers of a real-video bank) is run as the VO runs it: all temporal edges within `radius` frames plus each frame's stereo
 edge; per iteration the update operator revises every edge from the coordinates the
 current poses and depths induce, then :func:`jaxloc.ba.gauss_newton` (the differentiable
 fixed-iteration BA) moves poses and depths toward the revised targets, weighted by the
