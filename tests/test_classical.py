@@ -110,7 +110,7 @@ def test_classical_source_edges_and_the_stereo_mask(rng):
     right = big[20 : 20 + H, 38 : 38 + W].copy()  # disparity 8 px everywhere
     right[:, 160:] = _texture(np.random.default_rng(7), H, 160)  # no match for the right half
     nxt = big[18 : 18 + H, 26 : 26 + W]  # the next frame: content moves (+4, +2) px
-    src = ClassicalSource(ClassicalConfig(), jnp.asarray(1e-3))
+    src = ClassicalSource(cfg=ClassicalConfig(), eta=jnp.asarray(1e-3))
     def f(a, b):
         z = jnp.zeros(())
         return src.features(FrameData(jnp.asarray(a), jnp.asarray(b), z, jnp.asarray(True), jnp.zeros(7), jnp.zeros((12, 40))))

@@ -33,9 +33,9 @@ __all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunRes
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
     """The configured correspondence source."""
     if cfg.source == "oracle":
-        return OracleSource(rig_feat, jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
+        return OracleSource(rig=rig_feat, eta=jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
     if cfg.source == "classical":
-        return ClassicalSource(cfg.classical, jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
+        return ClassicalSource(cfg=cfg.classical, eta=jnp.asarray(cfg.frontend.fixed_eta, jnp.float32))
     from jaxloc import net
 
     model, _ = net.load_weights(cfg.weights) if cfg.weights else net.load_default()

@@ -126,12 +126,25 @@ class _OracleFeatures(eqx.Module):
     gt_invdepth: Float[Array, "h w"]
 
 
-class _OracleEdges(eqx.Module):
+class _FixedEdges(eqx.Module):
+    """Edges whose targets do not depend on the current coordinates, with a confidence."""
+
     target: Float[Array, "E h w 2"]
     valid: Float[Array, "E h w"]
 
 
-class OracleSource(CorrespondenceSource):
+class _FixedSource(CorrespondenceSource):
+    """A source whose edges are fixed at creation: every update returns the same
+    revision, with their confidence and a fixed damping `eta`."""
+
+    eta: eqx.AbstractVar[Float[Array, ""]]
+
+    def update(self, edges, coords1, target):
+        eta = jnp.broadcast_to(self.eta, edges.valid.shape)
+        return edges, EdgeRevision(edges.target, edges.valid, eta)
+
+
+class OracleSource(_FixedSource):
     """Ground-truth correspondences from depth and poses (synthetic sequences only).
 
     The target of pixel (u, v) of frame i in frame j (or i's right camera for a stereo
@@ -158,21 +171,12 @@ class OracleSource(CorrespondenceSource):
         uv, ok = jax.vmap(lambda Tk, d: reproject(cam, cam, Tk, grid, d))(T, inv)
         inside = (uv[..., 0] >= 0) & (uv[..., 0] <= w - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= h - 1)
         valid = ok & inside & (inv > 0)
-        return _OracleEdges(jnp.where(valid[..., None], uv, grid[None]), valid.astype(uv.dtype))
-
-    def update(self, edges, coords1, target):
-        eta = jnp.broadcast_to(self.eta, edges.valid.shape)
-        return edges, EdgeRevision(edges.target, edges.valid, eta)
+        return _FixedEdges(jnp.where(valid[..., None], uv, grid[None]), valid.astype(uv.dtype))
 
 
 class _ClassicalFeatures(eqx.Module):
     left: Float[Array, "H W"]
     right: Float[Array, "H W"]
-
-
-class _FixedEdges(eqx.Module):
-    target: Float[Array, "E h w 2"]
-    valid: Float[Array, "E h w"]
 
 
 class _EdgeCache:
@@ -241,7 +245,7 @@ def _classical_edges_host(cfg, src, dst_left, dst_right, is_stereo):
     return target, conf
 
 
-class ClassicalSource(CorrespondenceSource):
+class ClassicalSource(_FixedSource):
     """OpenCV correspondences on the 1/8 grid (:mod:`jaxloc.classical`), through
     ``jax.pure_callback``: SGBM disparity (left–right checked) for a stereo edge, DIS
     flow (forward–backward checked) for a temporal one. The targets do not depend on
@@ -267,7 +271,3 @@ class ClassicalSource(CorrespondenceSource):
             feats_i.right.astype(jnp.float32), is_stereo, vmap_method="sequential",
         )  # fmt: skip
         return _FixedEdges(target, conf)
-
-    def update(self, edges, coords1, target):
-        eta = jnp.broadcast_to(self.eta, edges.valid.shape)
-        return edges, EdgeRevision(edges.target, edges.valid, eta)
