@@ -48,7 +48,7 @@ def check_output_dir(path: str | os.PathLike, *, reuse: bool, flags: str = "--ov
     root on a read-only mount —, and, unless `reuse`, ``path`` must be empty or absent.
     Temporary files (``.tmp-*``, left by a killed process) and the names in `leftovers`
     (what an interrupted run leaves, e.g. ``trajectory.tum.partial``) do not count.
-    `flags` names the options that allow reuse, for the message.
+    `flags` names the options that allow reuse, for the message ("" where nothing does).
     """
     from jaxloc.errors import JaxlocError
 
@@ -70,7 +70,8 @@ def check_output_dir(path: str | os.PathLike, *, reuse: bool, flags: str = "--ov
         entries = sorted(e.name for e in p.iterdir() if not e.name.startswith(".tmp-") and e.name not in leftovers)
         if entries:
             shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
-            raise JaxlocError(p, f"output folder is not empty ({len(entries)} entries: {shown}); pass {flags} to write into it")
+            advice = f"pass {flags} to write into it" if flags else "choose another folder"
+            raise JaxlocError(p, f"output folder is not empty ({len(entries)} entries: {shown}); {advice}")
 
 
 def _can_create(d: pathlib.Path) -> bool:

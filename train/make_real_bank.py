@@ -27,13 +27,16 @@ import argparse
 import pathlib
 import sys
 
-import cv2
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxloc.baselines import OrbVoConfig, open_for_orb, run_orb_vo
 from jaxloc.classical import ClassicalConfig, dense_flow, stereo_disparity
 from jaxloc.data import open_sequence
 from jaxloc.errors import JaxlocError
+from jaxloc.geometry import induced_flow, se3_from_matrix
+from jaxloc.slam import invdepth_at
 from jaxloc.synth import write_clip
 
 
@@ -43,36 +46,24 @@ def _depths(seq_native, seq_work, cfg: ClassicalConfig) -> tuple[np.ndarray, np.
     H, W = seq_work.height, seq_work.width
     fb_native = float(seq_native.rig.cam.fx) * float(seq_native.rig.baseline)
     inv = np.zeros((n, H, W), np.float32)
-    ok = np.zeros((n, H, W), bool)
     for k in range(n):
-        left, right = seq_native.frame(k)
-        disp, valid = stereo_disparity(left, right, cfg)
-        rho = np.where(valid, disp / fb_native, 0.0).astype(np.float32)
-        num = cv2.resize(rho, (W, H), interpolation=cv2.INTER_AREA)
-        den = cv2.resize(valid.astype(np.float32), (W, H), interpolation=cv2.INTER_AREA)
-        ok[k] = den > 0.999  # every native pixel of the cell has a checked disparity
-        inv[k] = np.where(ok[k], num / np.maximum(den, 1e-6), 0.0)
-    return inv, ok
+        disp, valid = stereo_disparity(*seq_native.frame(k), cfg)
+        depth = np.where(valid, fb_native / np.maximum(disp, 1e-6), 0.0)
+        inv[k] = invdepth_at(depth, H, W)  # 0 unless every native pixel of the cell has a checked disparity
+    return inv, inv > 0
 
 
 def _static_check(seq_work, inv, ok, poses, tol_px: float, cfg: ClassicalConfig) -> np.ndarray:
     """Drop depth where the depth+pose flow to the next frame disagrees with checked DIS flow."""
-    n, H, W = inv.shape
+    n = len(inv)
     cam = seq_work.rig.cam
-    fx, fy, cx, cy = (float(v) for v in (cam.fx, cam.fy, cam.cx, cam.cy))
-    ys, xs = np.mgrid[:H, :W].astype(np.float32)
+    T = se3_from_matrix(jnp.asarray(poses, jnp.float32))
     out = ok.copy()
     for k in range(n):
         j = k + 1 if k + 1 < n else k - 1
-        a, _ = seq_work.frame(k)
-        b, _ = seq_work.frame(j)
-        flow, fb_ok = dense_flow(a, b, cfg)
-        T = np.linalg.inv(poses[j]) @ poses[k]
-        z = 1.0 / np.maximum(inv[k], 1e-6)
-        P = np.stack([(xs - cx) / fx * z, (ys - cy) / fy * z, z], -1) @ T[:3, :3].T + T[:3, 3]
-        u = fx * P[..., 0] / np.maximum(P[..., 2], 1e-3) + cx
-        v = fy * P[..., 1] / np.maximum(P[..., 2], 1e-3) + cy
-        err = np.hypot(u - xs - flow[..., 0], v - ys - flow[..., 1])
+        flow, fb_ok = dense_flow(seq_work.frame(k)[0], seq_work.frame(j)[0], cfg)
+        rigid, _ = induced_flow(cam, jax.tree.map(lambda x: x[k], T), jax.tree.map(lambda x: x[j], T), jnp.asarray(inv[k]))
+        err = np.linalg.norm(np.asarray(rigid) - flow, axis=-1)
         out[k] &= ~(fb_ok & (err > tol_px))
     return out
 

@@ -20,8 +20,6 @@ import sys
 
 import numpy as np
 
-from jaxloc.errors import JaxlocError
-
 # Fog depth of pixels without a checked disparity (sky, holes): the farthest measured
 # depth, capped, since an unmatched pixel is mostly sky or far texture-less façade.
 _MAX_FOG_DEPTH_M = 80.0
@@ -68,19 +66,16 @@ def run(args: argparse.Namespace) -> int:
     from jaxloc.data import SequenceWriter, open_sequence
     from jaxloc.synth import apply_weather, preset_config
 
+    from jaxloc.io import check_output_dir
+
     out = pathlib.Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise JaxlocError(out, "exists and is not an empty folder; choose another --out")
+    check_output_dir(out, reuse=False, flags="")  # a weather copy is never written over
     cfg = preset_config(args.preset)
     seq = open_sequence(args.seq_dir, max_frames=args.max_frames)
     fx, b = float(seq.rig.cam.fx), float(seq.rig.baseline)
     meta = dict(seq.meta or {})
     meta.update({"weather": {"preset": args.preset, "seed": int(args.seed), "source": str(seq.path)}})
     poses = seq.poses
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise JaxlocError(out, f"cannot create the folder ({e.strerror})") from None
     with SequenceWriter(out, seq.rig, meta=meta) as w:
         for k in range(len(seq)):
             left, right = seq.frame(k)

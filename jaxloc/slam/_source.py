@@ -30,6 +30,8 @@ import jaxlie
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
+from jaxloc import classical
+from jaxloc.classical import ClassicalConfig
 from jaxloc.geometry import Pinhole, StereoRig, pixel_grid, reproject
 
 __all__ = ["CorrespondenceSource", "LearnedSource", "ClassicalSource", "OracleSource", "EdgeRevision", "FrameData"]
@@ -215,8 +217,6 @@ def _digest(img: np.ndarray) -> bytes:
 
 
 def _classical_edges_host(cfg, src, dst_left, dst_right, is_stereo):
-    from jaxloc import classical
-
     src, dst_left, dst_right, is_stereo = (np.asarray(a) for a in (src, dst_left, dst_right, is_stereo))
     E, H, W = src.shape
     h, w = H // 8, W // 8
@@ -253,7 +253,7 @@ class ClassicalSource(_FixedSource):
     consistent pixels in a cell as its confidence and a fixed damping `eta`.
     """
 
-    cfg: object = eqx.field(static=True)  # jaxloc.classical.ClassicalConfig (hashable)
+    cfg: ClassicalConfig = eqx.field(static=True)
     eta: Float[Array, ""]
 
     def features(self, frame: FrameData) -> _ClassicalFeatures:

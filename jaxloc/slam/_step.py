@@ -286,7 +286,7 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
         _, mf, _ = _edge_from_identity(pipe, buf, _take1(buf.feats, k), feats, stereo=False, n_iters=1)
         flow_mag, confidence = _mean_flow(mf, grid), mf.confidence.mean()
     elif cfg.motion_filter == "induced":
-        flow_mag = jnp.linalg.norm(induced(T_cur) - grid, axis=-1).mean()
+        flow_mag = jnp.linalg.norm(coords - grid, axis=-1).mean()  # coords = induced(T_cur)
         confidence = first.confidence.mean()
     else:
         flow_mag, confidence = _mean_flow(rev, grid), first.confidence.mean()
