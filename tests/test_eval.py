@@ -86,14 +86,14 @@ def test_batched_runs_equal_separate_runs(scene, evaluated):
     seq = open_for_method(scene, cfgs[("MDS+CGRP+H", None)])
     loaded = resolve_route(seq, cfgs[("MDS+CGRP+H", None)])
     for key, cfg in cfgs.items():
-        sep = slam.run_sequence(seq, cfg, loaded.route)  # not vmapped; same route for both: one compile
+        sep = slam.run_sequence(seq, cfg, loaded.route)  # alone; same route for both: one compile
         row = next(r for r in rows if (r["method"], r["threshold"]) == key)
         est = read_tum(pathlib.Path(row["run_dir"]) / "trajectory.tum")
         p_sep = np.asarray(jaxlie.SE3(jnp.asarray(sep.outputs["T_world_cam"])).translation())
-        np.testing.assert_allclose(np.asarray(est.positions), p_sep, atol=2e-5)
+        np.testing.assert_allclose(np.asarray(est.positions), p_sep, atol=1e-9)  # bitwise but for TUM's 9 digits
         frames = np.genfromtxt(pathlib.Path(row["run_dir"]) / "frames.csv", delimiter=",", names=True)
         np.testing.assert_array_equal(frames["is_keyframe"].astype(bool), sep.outputs["is_keyframe"])
-        np.testing.assert_allclose(frames["threshold"], sep.outputs["threshold"], rtol=1e-5)
+        np.testing.assert_allclose(frames["threshold"], sep.outputs["threshold"], rtol=1e-6)
 
 
 def test_tables_plots_and_geojson(scene, evaluated):
@@ -266,7 +266,7 @@ def test_suite_sequences_subset(scene, evaluated, tmp_path, monkeypatch, capsys)
     suite.write_text(f"name: two\nconfigs: [{MDS}]\nthresholds: [0.6]\nsequences:\n  - {{name: a, path: {scene}}}\n  - {{name: b, path: {scene}}}\n")
     (tmp_path / "o" / "runs" / "b" / "MDS").mkdir(parents=True)
     # the folder the fake run writes into exists already: --overwrite lets eval use it
-    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--overwrite", "--no-progress", "--no-plots", *overrides()]
+    args = ["eval", "--suite", str(suite), "--out", str(tmp_path / "o"), "--overwrite", "--no-progress", "--no-plots", "--repeats", "1", *overrides()]
     assert main([*args, "--sequences", "b"]) == 0
     assert ran == ["b"] and {r["sequence"] for r in read_results_csv(tmp_path / "o" / "results.csv")} == {"b"}
     assert main([*args, "--sequences", "zz"]) == 2
@@ -297,3 +297,27 @@ def test_diagnose_grp_curvature_and_report(evaluated, capsys):
     assert "GT max curvature over 8 m" in capsys.readouterr().out
     bad = subprocess.run([sys.executable, str(ROOT / "eval/diagnose_grp.py"), str(evaluated), "--show", "nope", "MDS", "0:3"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.startswith("diagnose_grp: error:") and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_repeats_rows_folders_and_medians(scene, evaluated, tmp_path, capsys):
+    out = tmp_path / "rep"
+    args = ["eval", str(scene), "--configs", MDS, "--thresholds", "0.6", "--repeats", "3", "--out", str(out), "--no-progress", "--no-plots", *overrides()]
+    assert main(args) == 0
+    rows = read_results_csv(out / "results.csv")
+    assert sorted(r["repeat"] for r in rows) == [0, 1, 2]
+    for r in rows:
+        assert pathlib.Path(r["run_dir"]).name == f"MDS_r{r['repeat']}" and r["frames"] == N - r["repeat"]
+    # repeat 0 is the unperturbed run: bitwise the run of the same config in another batch
+    single = next(r for r in read_results_csv(evaluated / "results.csv") if (r["method"], r["threshold"]) == ("MDS", 0.6))
+    r0 = next(r for r in rows if r["repeat"] == 0)
+    np.testing.assert_array_equal(read_tum(pathlib.Path(r0["run_dir"]) / "trajectory.tum").positions,
+                                  read_tum(pathlib.Path(single["run_dir"]) / "trajectory.tum").positions)  # fmt: skip
+    ates = [r["ate_m"] for r in sorted(rows, key=lambda r: r["repeat"])]
+    md = (out / "table.md").read_text()
+    assert "median over 3 repeats" in md
+    fmt = lambda v: f"{v:.3f}" if v < 1 else f"{v:.2f}"  # noqa: E731
+    assert f"| {fmt(np.median(ates))} [{fmt(min(ates))}–{fmt(max(ates))}] |" in md
+    capsys.readouterr()
+    assert main([*args, "--resume"]) == 0  # all three kept
+    assert "resuming: 3 finished run(s)" in capsys.readouterr().err
+    assert main(["eval", str(scene), "--configs", MDS, "--repeats", "0", "--out", str(tmp_path / "z"), *overrides()]) == 2

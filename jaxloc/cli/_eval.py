@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
         "eval",
         help="evaluate methods on sequences: results.csv, table.md (paper layouts), plots",
         description="Run every method (configs/*.yaml, or orb-vo for the sparse baseline) on every sequence. "
-        "Methods with a fixed keyframe threshold run once per --thresholds value. Writes DIR/results.csv, "
+        "Methods with a fixed keyframe threshold run once per --thresholds value; every run --repeats times, "
+        "perturbed. Writes DIR/results.csv, "
         "DIR/table.md (Table I and II layouts), DIR/plots/ and DIR/runs/<sequence>/<method>/.",
     )
     add_eval_arguments(p)
@@ -34,7 +35,12 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--out", required=True, help="output folder (empty or new, unless --resume or --overwrite)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a value in every method config")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per sequence")
-    p.add_argument("--batch", type=int, default=16, help="configs per vmapped scan (default 16)")
+    p.add_argument("--repeats", type=int, default=None, metavar="K",
+                   help="runs per method and sequence, repeat k starting k frames later with seeded sensor noise; "
+                   "table.md shows medians and ranges (default 5 with --suite, else 1)")
+    p.add_argument("--noise-dn", type=float, default=None, metavar="DN",
+                   help="the repeats' image noise in grey levels of 255 (default 1)")
+    p.add_argument("--batch", type=int, default=16, help="configs that share one reading of a sequence (default 16)")
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="spread runs over a Ray cluster (auto, host:port, local)")
     p.add_argument("--resume", action="store_true",
                    help="keep the runs already in --out whose config, weights, sequence and frame limit are unchanged")
@@ -91,7 +97,12 @@ def run(args: argparse.Namespace) -> int:
     methods = load_methods(configs, thresholds, overrides)
     out = pathlib.Path(args.out)
     opts = {"max_frames": args.max_frames} if args.max_frames else {}
-    tasks = plan_eval(seqs, methods, str(out), max_batch=args.batch, open_options=opts, names=names)
+    from jaxloc.evaluate import SENSOR_NOISE_DN
+
+    repeats = args.repeats if args.repeats is not None else (5 if args.suite else 1)
+    noise_dn = args.noise_dn if args.noise_dn is not None else SENSOR_NOISE_DN
+    tasks = plan_eval(seqs, methods, str(out), max_batch=args.batch, open_options=opts, names=names,
+                      repeats=repeats, noise_dn=noise_dn)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     previous: list[dict] = []
     if args.resume:

@@ -1,5 +1,5 @@
 """``jaxloc sweep SEQ_DIR... --config M.yaml --grid KEY=V1,V2,... --out DIR``: a grid over
-heuristic / GRP parameters, vmapped over configs in one compiled scan per sequence."""
+heuristic / GRP parameters, the configs of a batch over one reading of each sequence."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from jaxloc.errors import JaxlocError
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "sweep",
-        help="grid sweep over heuristic/GRP parameters (vmapped): sweep.csv, heatmap.png, best.yaml",
-        description="Evaluate every grid point of --grid on every sequence, all configs of a batch in one "
-        "vmapped scan. Sweepable keys: confidence bounds, threshold bounds, fixed_threshold, turn_angle_deg "
+        help="grid sweep over heuristic/GRP parameters : sweep.csv, heatmap.png, best.yaml",
+        description="Evaluate every grid point of --grid on every sequence, the configs of a batch over one "
+        "reading of the sequence. Sweepable keys: confidence bounds, threshold bounds, fixed_threshold, turn_angle_deg "
         "(infeasible angle), curvature_threshold, cgrp_factor, ... (see jaxloc.evaluate.SWEEP_KEYS).",
     )
     p.add_argument("seq_dirs", metavar="SEQ_DIR", nargs="+")

@@ -72,6 +72,8 @@ def open_sequence(
     size: tuple[int, int] | None = None,
     scale: float | None = None,
     multiple_of: int = 1,
+    noise_sigma: float = 0.0,
+    noise_seed: int = 0,
     **loader_options,
 ) -> StereoSequence:
     """Open a stereo sequence folder of any supported layout.
@@ -81,8 +83,9 @@ def open_sequence(
     - `path`: a KITTI-layout folder (jaxloc's own format), a RobotCar traversal, an
       EuRoC sequence (the folder holding ``mav0``, or ``mav0`` itself) or a ROS bag.
     - `format`: force a loader (``"kitti"``, ``"robotcar"``, ``"euroc"``, ``"rosbag"``); default: detect.
-    - `start`, `stride`, `max_frames`, `size` (height, width), `scale`, `multiple_of`:
-      frame selection and working resolution, see :class:`StereoSequence`.
+    - `start`, `stride`, `max_frames`, `size` (height, width), `scale`, `multiple_of`,
+      `noise_sigma`, `noise_seed`: frame selection, working resolution and seeded sensor
+      noise, see :class:`StereoSequence`.
     - `loader_options`: passed to the loader: KITTI ``cameras=(0, 1)``; RobotCar
       ``models_dir``, ``extrinsics_dir``, ``pair="wide"|"narrow"``, ``gt="auto"|"ins"|"rtk"|None``;
       EuRoC ``rectify_alpha=0.0``, ``gt="auto"|"csv"|"tum"|None``; ROS bag ``calib`` (Kalibr /
@@ -104,8 +107,9 @@ def open_sequence(
         detect_format(path)  # same errors for a forced format
     source = opener(pathlib.Path(path), **loader_options)
     return StereoSequence(
-        source, start=start, stride=stride, max_frames=max_frames, size=size, scale=scale, multiple_of=multiple_of
-    )
+        source, start=start, stride=stride, max_frames=max_frames, size=size, scale=scale, multiple_of=multiple_of,
+        noise_sigma=noise_sigma, noise_seed=noise_seed,
+    )  # fmt: skip
 
 
 def sequence_ground_truth(path: str | os.PathLike, **options):

@@ -115,7 +115,11 @@ class StereoSequence:
     **Arguments:** `source` from a loader; `start` (first raw frame), `stride`,
     `max_frames`; `size` = (height, width) or `scale` for the working resolution
     (cv2.INTER_AREA when shrinking, bilinear when enlarging); `multiple_of` crops the
-    working image so both sides divide by it (8 for stride-8 feature maps).
+    working image so both sides divide by it (8 for stride-8 feature maps);
+    `noise_sigma` > 0 adds Gaussian sensor noise of that standard deviation (intensity in
+    [0, 1]) to both native images before resizing, drawn from `noise_seed` and the raw
+    frame index (the same frame gets the same noise however it is read), then clipped
+    to [0, 1]. Evaluation uses it for seeded repeats (``jaxloc eval --repeats``).
     """
 
     def __init__(
@@ -128,8 +132,13 @@ class StereoSequence:
         size: tuple[int, int] | None = None,
         scale: float | None = None,
         multiple_of: int = 1,
+        noise_sigma: float = 0.0,
+        noise_seed: int = 0,
     ):
         path = source.path
+        if not (np.isfinite(noise_sigma) and noise_sigma >= 0):
+            raise JaxlocError(path, f"noise_sigma must be >= 0, got {noise_sigma}")
+        self._noise = (float(noise_sigma), int(noise_seed))
         m = len(source.times)
         if int(stride) < 1:
             raise JaxlocError(path, f"stride must be >= 1, got {stride}")
@@ -234,7 +243,12 @@ class StereoSequence:
 
     def frame(self, i: int) -> tuple[Float32[np.ndarray, "H W"], Float32[np.ndarray, "H W"]]:
         """Frame ``i`` as (left (H, W), right (H, W)) float32 grayscale in [0, 1], rectified."""
-        left, right = self._source.read_pair(int(self.indices[self._check(i)]))
+        raw = int(self.indices[self._check(i)])
+        left, right = self._source.read_pair(raw)
+        sigma, seed = self._noise
+        if sigma > 0:
+            rng = np.random.default_rng((seed, raw))
+            left, right = (np.clip(im + rng.normal(0.0, sigma, im.shape), 0.0, 1.0).astype(np.float32) for im in (left, right))
         return self._prepare(left), self._prepare(right)
 
     def __getitem__(self, i: int) -> tuple[np.ndarray, np.ndarray]:

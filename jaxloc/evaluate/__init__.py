@@ -1,18 +1,12 @@
 """Batch evaluation, tables in the paper's layouts, plots, benchmark suites, parameter
-sweeps (vmapped over configs) and Ray distribution.
+sweeps (batches of configs over one decoding of the frames) and Ray distribution.
 
     methods = load_methods(["configs/mds.yaml", "configs/mds_cgrp_h.yaml", "orb-vo"], thresholds=[1.2, 2.4])
-    tasks = plan_eval(["seqs/rain1"], methods, "out")     # checks inputs, groups vmapped batches
+    tasks = plan_eval(["seqs/rain1"], methods, "out")     # checks inputs, groups batches
     rows = run_eval(tasks)                                # run folders + result rows
     write_results_csv("out/results.csv", rows); print(tables_markdown(rows))
 """
 
-from jaxloc.evaluate._batched import (
-    run_frames_batched as run_frames_batched,
-    run_sequence_batched as run_sequence_batched,
-    stack_params as stack_params,
-    static_key as static_key,
-)
 from jaxloc.evaluate._blur import sequence_blur_index as sequence_blur_index
 from jaxloc.evaluate._outputs import trajectory_metrics as trajectory_metrics, write_run_outputs as write_run_outputs
 from jaxloc.evaluate._plots import plot_sequence as plot_sequence
@@ -25,11 +19,13 @@ from jaxloc.evaluate._results import (
 )
 from jaxloc.evaluate._runs import (
     ORB_VO as ORB_VO,
+    SENSOR_NOISE_DN as SENSOR_NOISE_DN,
     EvalTask as EvalTask,
     MethodSpec as MethodSpec,
     execute_task as execute_task,
     load_methods as load_methods,
     plan_eval as plan_eval,
+    repeat_options as repeat_options,
     resume_tasks as resume_tasks,
     run_eval as run_eval,
     run_fingerprint as run_fingerprint,

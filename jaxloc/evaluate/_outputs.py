@@ -1,7 +1,7 @@
 """Writing one evaluated run: the same files as ``jaxloc run`` (trajectory.tum,
 frames.csv, metrics.json, config.yaml, trajectory.geojson with a geo-referenced route).
 
-Batched runs (:mod:`jaxloc.evaluate._batched`) and the ORB-VO baseline produce their
+Batched runs (:func:`jaxloc.slam.run_batch`) and the ORB-VO baseline produce their
 results outside :func:`jaxloc.slam._run.run_method`, so their files are written here.
 """
 

@@ -1,4 +1,4 @@
-"""``results.csv``: one row per (sequence, method, threshold) run."""
+"""``results.csv``: one row per (sequence, method, threshold, repeat) run."""
 
 from __future__ import annotations
 
@@ -15,12 +15,12 @@ from jaxloc.io import atomic_write_text
 __all__ = ["RESULT_COLUMNS", "write_results_csv", "read_results_csv", "is_rain_sequence"]
 
 RESULT_COLUMNS = (
-    "sequence", "method", "threshold", "ate_m", "ate_2d_m", "rpe_m", "blur_index", "frames", "tracked_frames",
+    "sequence", "method", "threshold", "repeat", "ate_m", "ate_2d_m", "rpe_m", "blur_index", "frames", "tracked_frames",
     "keyframes", "ms_per_frame", "compile_s", "failures", "tracking_failed", "tracked_length_m", "gt_length_m",
     "rain", "config", "run_dir", "sequence_path",
 )  # fmt: skip
 _FLOAT = {"threshold", "ate_m", "ate_2d_m", "rpe_m", "blur_index", "ms_per_frame", "compile_s", "tracked_length_m", "gt_length_m"}
-_INT = {"frames", "tracked_frames", "keyframes", "failures"}
+_INT = {"repeat", "frames", "tracked_frames", "keyframes", "failures"}
 _BOOL = {"tracking_failed", "rain"}
 
 

@@ -2,8 +2,8 @@
 
 Planning (:func:`plan_eval`) checks every input before any work (missing sequence,
 unreadable config, a GRP method on a sequence without a route ...) and groups the runs
-of one sequence that can share a compiled scan into :class:`EvalTask` s (one vmapped
-batch each, :mod:`jaxloc.evaluate._batched`). :func:`execute_task` runs one task and is
+of one sequence that can share a reading of its frames into :class:`EvalTask` s (one
+:func:`jaxloc.slam.run_batch` each). :func:`execute_task` runs one task and is
 what a Ray worker calls; :func:`run_eval` drives them locally or on a cluster and
 returns the result rows (:data:`jaxloc.evaluate.RESULT_COLUMNS`).
 """
@@ -22,7 +22,7 @@ from jaxloc.errors import JaxlocError
 
 __all__ = [
     "MethodSpec", "EvalTask", "ORB_VO", "load_methods", "plan_eval", "execute_task", "run_eval", "run_dir_name",
-    "run_fingerprint", "resume_tasks",
+    "run_fingerprint", "resume_tasks", "repeat_options", "SENSOR_NOISE_DN",
 ]  # fmt: skip
 
 ORB_VO = "orb-vo"  # the token that names the sparse baseline in --configs
@@ -51,17 +51,38 @@ class EvalTask:
     methods: tuple[MethodSpec, ...]
     out_root: str
     open_options: tuple[tuple[str, object], ...] = ()
+    repeat: int | None = None  # the repeat's index with --repeats K > 1, else None (one run)
 
     @property
     def n_runs(self) -> int:
         return len(self.methods)
 
 
-def run_dir_name(m: MethodSpec) -> str:
+def run_dir_name(m: MethodSpec, repeat: int | None = None) -> str:
     """Folder of a run inside ``runs/<sequence>/``: the method label, filesystem-safe,
-    with ``_t<threshold>`` for threshold-sweep runs."""
+    with ``_t<threshold>`` for threshold-sweep runs and ``_r<k>`` for repeat k."""
     slug = re.sub(r"[^A-Za-z0-9+._-]", "_", m.label)
-    return slug if m.threshold is None or not m.label_has_threshold else f"{slug}_t{m.threshold:g}"
+    name = slug if m.threshold is None or not m.label_has_threshold else f"{slug}_t{m.threshold:g}"
+    return name if repeat is None else f"{name}_r{repeat}"
+
+
+SENSOR_NOISE_DN = 1.0  # repeats' image noise: 1 grey level of an 8-bit sensor (σ = 1/255)
+
+
+def repeat_options(k: int, noise_dn: float = SENSOR_NOISE_DN) -> dict:
+    """How repeat `k` perturbs a sequence (:func:`jaxloc.data.open_sequence` options).
+
+    Repeat 0 is the sequence as recorded; repeat k > 0 starts k frames later and adds
+    Gaussian noise of `noise_dn` grey levels (of 255) seeded by k — what a real system
+    sees anyway: where the recording happens to begin, and sensor noise. A dense VO is
+    chaotic over hundreds of frames, so a single run's ATE is one draw of a spread that
+    is often wider than the differences between methods.
+    """
+    if k < 0:
+        raise ValueError(f"repeat index must be >= 0, got {k}")
+    if k == 0:
+        return {}
+    return {"start": int(k), "noise_sigma": float(noise_dn) / 255.0, "noise_seed": int(k)}
 
 
 def _has_fixed_threshold(cfg) -> bool:
@@ -116,7 +137,7 @@ def _label_flags(specs: list[MethodSpec]) -> list[MethodSpec]:
 
 
 def _group_key(cfg) -> tuple:
-    from jaxloc.evaluate._batched import static_key
+    from jaxloc.slam import static_key
 
     g = cfg.grp
     route_prep = (g.spacing_m, g.smooth_window_m, g.max_points, g.direction_distance_m, g.max_start_distance_m,
@@ -142,14 +163,23 @@ def plan_eval(
     max_batch: int = _MAX_BATCH,
     open_options: dict | None = None,
     names: Sequence[str] | None = None,
+    repeats: int = 1,
+    noise_dn: float = SENSOR_NOISE_DN,
 ) -> list[EvalTask]:
-    """Check the inputs and group the runs into tasks (sequence-major order)."""
+    """Check the inputs and group the runs into tasks (sequence-major, then repeat order).
+
+    With `repeats` K > 1 every (method, sequence) runs K times, repeat k perturbed as
+    :func:`repeat_options` says; each repeat is its own run folder and result row."""
     from jaxloc.data import open_sequence
 
     if not seq_dirs:
         raise JaxlocError("SEQ_DIR", "no sequences given")
     if max_batch < 1:
         raise JaxlocError("--batch", f"must be >= 1, got {max_batch}")
+    if repeats < 1:
+        raise JaxlocError("--repeats", f"must be >= 1, got {repeats}")
+    if not (noise_dn >= 0 and noise_dn < 256):
+        raise JaxlocError("--noise-dn", f"must be in [0, 256), got {noise_dn}")
     methods = _label_flags(list(methods))
     opts = tuple(sorted((open_options or {}).items()))
     tasks: list[EvalTask] = []
@@ -160,6 +190,8 @@ def plan_eval(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             seq = open_sequence(path, **dict(opts))  # native resolution: a cheap format/GT check
+        if repeats > 1 and len(seq) - (repeats - 1) < 3:
+            raise JaxlocError(path, f"{len(seq)} frames: too few for {repeats} repeats (repeat k starts k frames later)")
         for m in methods:
             if m.kind == "pipeline" and m.cfg.grp.enabled and seq.route_path is None:
                 raise JaxlocError(path, f"{m.label} uses the GRP but the sequence has no route file (route.geojson/.gpx/.json)")
@@ -167,13 +199,17 @@ def plan_eval(
                 raise JaxlocError(path, f"{m.label}: the oracle source needs ground-truth poses (poses.txt)")
         groups: dict[tuple, list[MethodSpec]] = {}
         for m in methods:
-            if m.kind == "orb":
-                tasks.append(EvalTask(str(path), name, (m,), str(out_root), opts))
-            else:
+            if m.kind != "orb":
                 groups.setdefault(_group_key(m.cfg), []).append(m)
-        for ms in groups.values():
-            for a in range(0, len(ms), max_batch):
-                tasks.append(EvalTask(str(path), name, tuple(ms[a : a + max_batch]), str(out_root), opts))
+        for k in range(repeats):
+            opts_k = tuple(sorted({**dict(opts), **repeat_options(k, noise_dn)}.items()))
+            rep = k if repeats > 1 else None
+            for m in methods:
+                if m.kind == "orb":
+                    tasks.append(EvalTask(str(path), name, (m,), str(out_root), opts_k, rep))
+            for ms in groups.values():
+                for a in range(0, len(ms), max_batch):
+                    tasks.append(EvalTask(str(path), name, tuple(ms[a : a + max_batch]), str(out_root), opts_k, rep))
     return tasks
 
 
@@ -183,6 +219,7 @@ def _row(task: EvalTask, m: MethodSpec, metrics: dict, run_dir: pathlib.Path) ->
         "sequence": task.seq_name,
         "method": m.label,
         "threshold": m.threshold,
+        "repeat": 0 if task.repeat is None else task.repeat,
         "ate_m": metrics.get("ate_m"),
         "ate_2d_m": metrics.get("ate_2d_m"),
         "rpe_m": metrics.get("rpe_m"),
@@ -253,7 +290,7 @@ def resume_tasks(tasks: Sequence[EvalTask]) -> tuple[list[EvalTask], list[dict]]
     for task in tasks:
         keep = []
         for m in task.methods:
-            f = pathlib.Path(task.out_root) / "runs" / task.seq_name / run_dir_name(m) / _ROW_FILE
+            f = pathlib.Path(task.out_root) / "runs" / task.seq_name / run_dir_name(m, task.repeat) / _ROW_FILE
             try:
                 saved = json.loads(f.read_text())
                 ok = saved.get("fingerprint") == run_fingerprint(task, m)
@@ -288,10 +325,10 @@ def _execute(task: EvalTask, progress: Callable[[int], None] | None) -> list[dic
         seq = open_for_orb(task.seq_path, m.cfg, **opts)
         loaded = _route_for(seq, None)
         result = run_orb_vo(seq, m.cfg, progress=progress)
-        d = seq_root / run_dir_name(m)
+        d = seq_root / run_dir_name(m, task.repeat)
         metrics = write_orb_outputs(seq, m.cfg, d, result, loaded)
         return [_row(task, m, metrics, d)]
-    from jaxloc.evaluate._batched import run_sequence_batched
+    from jaxloc.slam import run_batch
     from jaxloc.evaluate._outputs import write_run_outputs
     from jaxloc.slam._run import open_for_method, resolve_route
 
@@ -302,9 +339,9 @@ def _execute(task: EvalTask, progress: Callable[[int], None] | None) -> list[dic
     grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
     loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else _route_for(seq, cfgs[0])
     route = loaded.route if (loaded is not None and grp_cfg is not None) else None
-    results = run_sequence_batched(seq, cfgs, route, progress=progress)
+    results = run_batch(seq, cfgs, route, progress=progress)
     for m, res in zip(task.methods, results):
-        d = seq_root / run_dir_name(m)
+        d = seq_root / run_dir_name(m, task.repeat)
         metrics = write_run_outputs(seq, m.cfg, d, res, loaded, config_path=m.config_path, batch=len(cfgs))
         rows.append(_row(task, m, metrics, d))
     return rows

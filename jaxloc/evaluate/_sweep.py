@@ -1,6 +1,6 @@
 """Parameter sweeps: a grid over heuristic / anticipation parameters, every grid point a
-config of one method, all evaluated with ``jax.vmap`` inside one compiled scan per
-sequence (:mod:`jaxloc.evaluate._batched`).
+config of one method, evaluated in batches that read each sequence once
+(:func:`jaxloc.slam.run_batch`; each point's trajectory is the one it has alone).
 
 Outputs: ``sweep.csv`` (one row per grid point and sequence, plus the mean over the
 sequences), ``heatmap.png`` (mean ATE over the first two grid keys; the minimum over
@@ -115,9 +115,9 @@ def grid_configs(base, grid: Sequence[tuple[str, list[float]]], source: str = "-
 
 
 def sweep_task(task: SweepTask) -> list[dict]:
-    """Evaluate one batch of grid points on one sequence (vmapped); rows of metrics."""
+    """Evaluate one batch of grid points on one sequence (one :func:`jaxloc.slam.run_batch`); rows of metrics."""
     from jaxloc.data import Trajectory
-    from jaxloc.evaluate._batched import run_sequence_batched
+    from jaxloc.slam import run_batch
     from jaxloc.evaluate._outputs import trajectory_metrics
     from jaxloc.slam._run import open_for_method, resolve_route
 
@@ -127,7 +127,7 @@ def sweep_task(task: SweepTask) -> list[dict]:
         seq = open_for_method(task.seq_path, cfgs[0], **dict(task.open_options))
     grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
     loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else None
-    results = run_sequence_batched(seq, cfgs, loaded.route if loaded is not None else None)
+    results = run_batch(seq, cfgs, loaded.route if loaded is not None else None)
     rows = []
     for p, res in zip(task.points, results):
         m = trajectory_metrics(seq, Trajectory.from_matrices(res.times, res.poses))
@@ -136,7 +136,7 @@ def sweep_task(task: SweepTask) -> list[dict]:
             "point": p.index, **{k: v for k, v in p.values}, "sequence": task.seq_name,
             "ate_m": m.get("ate_m"), "ate_2d_m": m.get("ate_2d_m"), "rpe_m": m.get("rpe_m"),
             "keyframes": int(o["is_keyframe"].sum()), "failures": int((~o["ba_ok"]).sum()),
-            "frames": int(len(res.times)), "ms_per_frame": res.ms_per_frame / len(cfgs), "compile_s": res.compile_s,
+            "frames": int(len(res.times)), "ms_per_frame": res.ms_per_frame, "compile_s": res.compile_s,
         })  # fmt: skip
     return rows
 

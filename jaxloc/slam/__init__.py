@@ -26,15 +26,15 @@ from jaxloc.slam._config import (
 from jaxloc.slam._depth import invdepth_at as invdepth_at, read_depth as read_depth, write_depth as write_depth
 from jaxloc.slam._driver import (
     RunResult as RunResult,
-    frame_data as frame_data,
     frame_differences as frame_differences,
-    last_frame as last_frame,
     make_pipeline as make_pipeline,
     make_source as make_source,
     outputs_to_numpy as outputs_to_numpy,
     resolve_driver as resolve_driver,
+    run_batch as run_batch,
     run_frames as run_frames,
     run_sequence as run_sequence,
+    static_key as static_key,
 )
 from jaxloc.slam._source import (
     CorrespondenceSource as CorrespondenceSource,
@@ -45,4 +45,4 @@ from jaxloc.slam._source import (
     OracleSource as OracleSource,
 )
 from jaxloc.slam._step import FrameOutput as FrameOutput, Pipeline as Pipeline, State as State, init_state as init_state, step as step
-from jaxloc.slam._step import Decision as Decision, decide as decide, finish as finish, keyframe_branch as keyframe_branch, tracking_branch as tracking_branch
+from jaxloc.slam._step import Decision as Decision, decide as decide

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -27,7 +27,7 @@ from jaxloc.slam._depth import sequence_invdepth
 from jaxloc.slam._source import ClassicalSource, CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
-__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "RunResult", "outputs_to_numpy", "frame_data", "frame_differences", "last_frame", "resolve_driver"]
+__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "run_batch", "static_key", "RunResult", "outputs_to_numpy", "frame_data", "frame_differences", "last_frame", "resolve_driver"]
 
 
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
@@ -192,6 +192,13 @@ def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=
     )
 
 
+def static_key(cfg: MethodConfig) -> tuple:
+    """What must be equal for configs to run as one batch (:func:`run_batch`): one
+    sequence opening (resolution), one pipeline (source, weights, frontend) and one
+    chunking."""
+    return (cfg.source, cfg.weights, cfg.height, cfg.width, cfg.chunk, cfg.driver, cfg.frontend)
+
+
 def run_sequence(
     seq,
     cfg: MethodConfig,
@@ -209,61 +216,113 @@ def run_sequence(
     receives the present frames as soon as they are computed — each frame on its own
     with the loop driver (the CPU default), each chunk with the scan driver;
     `on_state(state, n)` the state after each chunk (n frames done; for viewers: the
-    keyframe window); `progress(n)` the number of frames done, as often.
+    keyframe window); `progress(n)` the number of frames done, as often. A batch of one
+    of :func:`run_batch`.
     """
+    return run_batch(
+        seq, [cfg], route, params=None if params is None else [params], pipe=pipe,
+        on_chunk=None if on_chunk is None else (lambda _i, t, o: on_chunk(t, o)),
+        on_state=None if on_state is None else (lambda _i, s, n: on_state(s, n)),
+        progress=progress,
+    )[0]  # fmt: skip
+
+
+def run_batch(
+    seq,
+    cfgs: Sequence[MethodConfig],
+    route: Route | None = None,
+    *,
+    params: Sequence[MethodParams] | None = None,
+    pipe: Pipeline | None = None,
+    on_chunk: Callable[[int, np.ndarray, dict[str, np.ndarray]], None] | None = None,
+    on_state: Callable[[int, State, int], None] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[RunResult]:
+    """Run B configs over one sequence: the frames are read and decoded once per chunk,
+    the pipeline built once, and each member runs the chunk through the same compiled
+    step a run of that config alone uses.
+
+    The members run one after another, not side by side under ``jax.vmap``: a vmapped
+    step is a different XLA program, its float results differ in the last bits, and a
+    dense VO amplifies that over hundreds of frames (one config scored 2.13 m alone
+    and 1.80 m / 2.27 m batched with one / nine others on a 600-frame drive). Here a
+    config's trajectory is bitwise the same alone and in any batch.
+
+    All configs must share :func:`static_key`; `route` (None: no route) is given to
+    every member, and a config with the GRP off never reads it. `params` (default:
+    each config's :meth:`MethodConfig.to_params`) overrides the tunable numbers.
+    Callbacks as :func:`run_sequence`, with the member's index first; `progress(n)`
+    counts the frames every member has done. Returns one :class:`RunResult` per config,
+    in order, each with its own compile and run time.
+    """
+    cfgs = list(cfgs)
+    if not cfgs:
+        raise ValueError("no configs")
+    if len({static_key(c) for c in cfgs}) != 1:
+        raise JaxlocError(str(seq.path), "configs in one batch differ in resolution, chunk, frontend or source")
+    cfg = cfgs[0]
     if (seq.height, seq.width) != (cfg.height, cfg.width):
         raise JaxlocError(seq.path, f"sequence opened at {seq.height}x{seq.width}, config wants {cfg.height}x{cfg.width}")
+    b = len(cfgs)
     pipe = pipe if pipe is not None else make_pipeline(cfg, seq.rig)
-    params = params if params is not None else cfg.to_params()
+    params = list(params) if params is not None else [c.to_params() for c in cfgs]
+    if len(params) != b:
+        raise ValueError(f"{len(params)} params for {b} configs")
     route = route if route is not None else empty_route()
     h8, w8 = cfg.height // 8, cfg.width // 8
     t0 = float(seq.times[0])
-    state = None
-    times, outs = [], []
+    states: list[State | None] = [None] * b
+    times: list[np.ndarray] = []
+    outs: list[list[dict[str, np.ndarray]]] = [[] for _ in range(b)]
+    first_s: list[float | None] = [None] * b
+    later: list[list[float]] = [[] for _ in range(b)]
     done = 0
-    first_s = None
-    later: list[float] = []
     prev = None
-    per_frame = resolve_driver(cfg.driver) == "loop" and (on_chunk is not None or progress is not None)
+    per_frame = resolve_driver(cfg.driver) == "loop" and (on_chunk is not None or (progress is not None and b == 1))
     for chunk in seq.chunks(cfg.chunk):
         frames = frame_data(chunk, t0, seq, cfg, h8, w8, prev)
         prev = last_frame(chunk)
-        if state is None:
-            state = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
-        on_frame = None
-        if per_frame:
-
-            def on_frame(k, o1, chunk=chunk, base=done):
-                if not chunk.valid[k]:
-                    return
-                if on_chunk is not None:
-                    on_chunk(chunk.times[k : k + 1], {f.name: np.asarray(getattr(o1, f.name))[None] for f in dataclasses.fields(o1)})
-                if progress is not None:
-                    progress(base + int(np.sum(chunk.valid[: k + 1])))
-
-        tr = time.perf_counter()
-        state, out = run_frames(pipe, params, route, state, frames, cfg.driver, on_frame=on_frame)
-        o = outputs_to_numpy(out)  # blocks until the chunk is done
-        dt = time.perf_counter() - tr
-        if first_s is None:
-            first_s = dt
-        else:
-            later.append(dt)
         keep = np.asarray(chunk.valid)
-        o = {k: v[keep] for k, v in o.items()}
         t = chunk.times[keep]
         times.append(t)
-        outs.append(o)
+        for i in range(b):
+            if states[i] is None:
+                states[i] = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+            on_frame = None
+            if per_frame:
+
+                def on_frame(k, o1, chunk=chunk, base=done, i=i):
+                    if not chunk.valid[k]:
+                        return
+                    if on_chunk is not None:
+                        on_chunk(i, chunk.times[k : k + 1], {f.name: np.asarray(getattr(o1, f.name))[None] for f in dataclasses.fields(o1)})
+                    if progress is not None and b == 1:
+                        progress(base + int(np.sum(chunk.valid[: k + 1])))
+
+            tr = time.perf_counter()
+            states[i], out = run_frames(pipe, params[i], route, states[i], frames, cfg.driver, on_frame=on_frame)
+            o = outputs_to_numpy(out)  # blocks until the chunk is done
+            dt = time.perf_counter() - tr
+            if first_s[i] is None:
+                first_s[i] = dt
+            else:
+                later[i].append(dt)
+            o = {k: v[keep] for k, v in o.items()}
+            outs[i].append(o)
+            if on_chunk is not None and not per_frame:
+                on_chunk(i, t, o)
+            if on_state is not None:
+                on_state(i, states[i], done + int(keep.sum()))
         done += int(keep.sum())
-        if on_chunk is not None and not per_frame:
-            on_chunk(t, o)
-        if on_state is not None:
-            on_state(state, done)
-        if progress is not None and not per_frame:
+        if progress is not None and not (per_frame and b == 1):
             progress(done)
-    # The first call compiles (unless cached); its run time is estimated by the others.
-    per_chunk = float(np.mean(later)) if later else 0.0
-    compile_s = max(first_s - per_chunk, 0.0) if later else first_s
-    run_s = (first_s - compile_s) + float(np.sum(later))
-    outputs = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
-    return RunResult(np.concatenate(times), outputs, compile_s, run_s, state)
+    t_all = np.concatenate(times)
+    results = []
+    for i in range(b):
+        # The first call compiles (unless cached); its run time is estimated by the others.
+        per_chunk = float(np.mean(later[i])) if later[i] else 0.0
+        compile_s = max(first_s[i] - per_chunk, 0.0) if later[i] else first_s[i]
+        run_s = (first_s[i] - compile_s) + float(np.sum(later[i]))
+        outputs = {k: np.concatenate([o[k] for o in outs[i]]) for k in outs[i][0]}
+        results.append(RunResult(t_all, outputs, compile_s, run_s, states[i]))
+    return results

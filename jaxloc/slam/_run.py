@@ -246,8 +246,8 @@ def write_outputs(
 ) -> dict:
     """Write a finished pipeline run like ``jaxloc run`` does; returns its metrics dict.
 
-    `batch` is the number of configs that shared the scan (``ms_per_frame`` is the
-    batch's wall time per frame divided by it, i.e. the amortised cost of one run).
+    `batch` is the number of configs that ran as one batch (:func:`jaxloc.slam.run_batch`;
+    ``ms_per_frame`` is this run's own compute, the shared frame decoding not counted).
     """
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -263,7 +263,7 @@ def write_outputs(
         "source": cfg.source,
         "frames": int(len(result.times)),
         "keyframes": int(o["is_keyframe"].sum()),
-        "ms_per_frame": result.ms_per_frame / max(batch, 1),
+        "ms_per_frame": result.ms_per_frame,
         "compile_s": result.compile_s,
         "batch": int(batch),
         "wall_s": wall_s,

@@ -1,0 +1,94 @@
+"""Repeats and batch invariance: a config's trajectory is bitwise the same alone and in
+any batch (learned source), the repeats' perturbations are seeded and as specified, and
+table cells are medians and ranges over the repeats."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxloc.data import open_sequence
+from jaxloc.evaluate import repeat_options, table_one, table_two
+
+from eval_scene import H, W, N, write_scene
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return write_scene(tmp_path_factory.mktemp("repeats") / "turn_rain")
+
+
+def test_member_of_a_batch_equals_the_config_alone(scene):
+    # The learned source, where a vmapped batch had moved one config's ATE by ±15 %.
+    from jaxloc import slam
+    from jaxloc.slam._run import open_for_method, resolve_route
+
+    # flows here are 4–12 px at the 640-px reference width, so thresholds of 6–9 px
+    base = [f"height={H}", f"width={W}", "chunk=8", "frontend.buffer_size=5"]
+    cfgs = [
+        slam.load_method_config("configs/mds.yaml", base + ["heuristics.fixed_threshold=9.0"]),
+        slam.load_method_config("configs/mds_cgrp_h.yaml", base + ["heuristics.threshold_low=6.0", "heuristics.threshold_high=9.0"]),
+    ]
+    seq = open_for_method(scene, cfgs[0], max_frames=12)
+    route = resolve_route(seq, cfgs[1]).route
+    batch = slam.run_batch(seq, cfgs, route)
+    assert not np.array_equal(batch[0].outputs["threshold"], batch[1].outputs["threshold"])  # the members differ
+    alone = slam.run_sequence(seq, cfgs[1], route)  # the second member: after another config has run
+    for k in ("T_world_cam", "is_keyframe", "confidence", "threshold", "used_grp"):
+        np.testing.assert_array_equal(batch[1].outputs[k], alone.outputs[k], err_msg=k)
+
+
+def test_repeat_perturbations(scene):
+    assert repeat_options(0) == {}
+    opts = repeat_options(2, noise_dn=1.5)
+    assert opts == {"start": 2, "noise_sigma": 1.5 / 255, "noise_seed": 2}
+    clean = open_sequence(scene)
+    rep = open_sequence(scene, **opts)
+    again = open_sequence(scene, **opts)
+    assert len(rep) == N - 2 and rep.indices[0] == 2
+    np.testing.assert_allclose(rep.poses[0], np.eye(4), atol=1e-12)  # GT rebased to the new first frame
+    np.testing.assert_allclose(rep.poses[3], np.linalg.inv(clean.poses[2]) @ clean.poses[5], atol=1e-9)
+    a, b = rep.frame(3), again.frame(3)
+    np.testing.assert_array_equal(a[0], b[0])  # seeded per raw frame: the same however read
+    chunk = rep.read_chunk(0, 5)
+    np.testing.assert_array_equal(chunk.left[3], a[0])
+    d = np.concatenate([(a[c] - clean.frame(5)[c]).ravel() for c in (0, 1)])
+    inside = np.concatenate([((clean.frame(5)[c] > 0.02) & (clean.frame(5)[c] < 0.98)).ravel() for c in (0, 1)])
+    assert abs(d[inside].std() - 1.5 / 255) < 0.1 * 1.5 / 255 and abs(d[inside].mean()) < 2e-4
+    other = open_sequence(scene, **repeat_options(3, noise_dn=1.5))
+    assert not np.array_equal(other.frame(2)[0], a[0])  # same raw frame 5, another seed
+
+
+def _r(seq, method, ate, rep, thr=None, failed=False, rain=True, blur=0.3):
+    return {"sequence": seq, "method": method, "threshold": thr, "repeat": rep, "ate_m": ate, "blur_index": blur,
+            "rain": rain, "tracking_failed": failed, "tracked_length_m": 10.0}  # fmt: skip
+
+
+def test_tables_show_medians_and_ranges():
+    mds_a, best_a = [2.0, 2.4, 1.9, 2.2, 2.1], [1.0, 1.2, 0.9, 1.1, 1.05]
+    mds_b, best_b = [3.0, 3.5, 2.8, 3.1, 3.3], [3.2, 2.9, 3.6, 3.0, 3.4]
+    rows = []
+    for k in range(5):
+        rows += [_r("a", "MDS", mds_a[k], k, 2.4), _r("a", "MDS", 9.0, k, 1.2), _r("a", "MDS+CGRP+H", best_a[k], k),
+                 _r("b", "MDS", mds_b[k], k, 2.4), _r("b", "MDS", 9.0, k, 1.2), _r("b", "MDS+CGRP+H", best_b[k], k, blur=0.5),
+                 _r("a", "ORB-VO", 5.0 + k, k, failed=k < 3)]  # fmt: skip
+    t1 = table_one(rows).splitlines()
+    mds = next(line for line in t1 if line.startswith("| MDS |"))
+    cells = [c.strip() for c in mds.strip("|").split("|")]
+    assert cells[1] == f"{np.median(mds_a):.2f} [{min(mds_a):.2f}–{max(mds_a):.2f}]"
+    avg = [(x + y) / 2 for x, y in zip(mds_a, mds_b)]  # per repeat, the mean over the sequences
+    assert cells[3] == f"{np.median(avg):.2f} [{min(avg):.2f}–{max(avg):.2f}]"
+    orb = next(line for line in t1 if line.startswith("| ORB-VO |"))
+    assert "| - (3/5 lost) |" in orb  # most repeats lost the track: no median
+    imp = [c.strip() for c in t1[-1].strip("|").split("|")]
+    ia = 100 * (np.median(mds_a) - np.median(best_a)) / np.median(mds_a)
+    ib = 100 * (np.median(mds_b) - np.median(best_b)) / np.median(mds_b)
+    assert imp[1] == f"{ia:.1f} (beyond)"  # ranges 1.9–2.4 and 0.9–1.2 do not overlap
+    assert imp[2] == f"{ib:.1f} (within)"  # 2.8–3.5 and 2.9–3.6 do
+    t2 = table_two(rows).splitlines()
+    assert t2[0] == "| Sequence | Blur index | MDS 1.2 | MDS 2.4 | MDS+CGRP+H |"
+    row_a = [c.strip() for c in next(line for line in t2 if line.startswith("| a |")).strip("|").split("|")]
+    assert row_a[3] == f"{np.median(mds_a):.2f} [{min(mds_a):.2f}–{max(mds_a):.2f}]"
+    assert math.isclose(float(row_a[2].split()[0]), 9.0)
