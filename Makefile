@@ -18,8 +18,13 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 install: $(STAMP)
 
+# Test files are spread over TEST_WORKERS processes, one file per worker at a time (so a
+# module's fixtures are built once); on 2 cores 11 min instead of 20 (XLA compiles
+# are single-threaded).
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 demo: $(STAMP)
 	$(BIN)/jaxloc demo
