@@ -92,3 +92,21 @@ def test_tables_show_medians_and_ranges():
     row_a = [c.strip() for c in next(line for line in t2 if line.startswith("| a |")).strip("|").split("|")]
     assert row_a[3] == f"{np.median(mds_a):.2f} [{min(mds_a):.2f}–{max(mds_a):.2f}]"
     assert math.isclose(float(row_a[2].split()[0]), 9.0)
+
+
+def test_readme_real_image_medians_come_from_the_committed_runs():
+    """The README's medians-of-5 table on kitti_clip is table_one of the committed rows."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / "kitti_clip_repeats5.csv")
+    assert sorted({r["repeat"] for r in rows}) == [0, 1, 2, 3, 4] and len(rows) == 60
+    t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
+    readme = (root / "README.md").read_text()
+    for method, label in (("ORB-VO", "ORB-VO"), ("MDS (classical)", "MDS, classical, 192×640")):
+        clear, heavy, night = t1[method][:3]
+        assert f"| {clear} | {heavy} | {night.replace('(1/5 lost)', '(1 of 5 lost)')} |" in readme, (method, clear, heavy, night)
+        ates = sorted(r["ate_m"] for r in rows if r["method"] == method and r["sequence"] == "kitti_clip")
+        assert clear == f"{np.median(ates):.3f} [{ates[0]:.3f}–{ates[-1]:.3f}]"
