@@ -68,7 +68,7 @@ def _analytic_sequence(out: pathlib.Path, n: int, h: int, w: int) -> pathlib.Pat
 
 def _rss_child(seq: str, source: str, h: int, w: int) -> None:
     from jaxloc.slam import MethodConfig, run_sequence
-    from jaxloc.slam._run import open_for_method
+    from jaxloc.slam import open_for_method
 
     cfg = MethodConfig(source=source, height=h, width=w, chunk=32)
     seq_ = open_for_method(seq, cfg)
@@ -98,7 +98,7 @@ def _profile(cfg, seq) -> dict:
     from jaxloc import ba
     from jaxloc.geometry import pixel_grid
     from jaxloc.slam import make_pipeline
-    from jaxloc.slam._source import LearnedSource
+    from jaxloc.slam import LearnedSource
 
     pipe = make_pipeline(cfg, seq.rig)
     src = pipe.source
@@ -169,7 +169,7 @@ def main() -> None:
 def _speed(args, seq_dir: pathlib.Path, report: dict) -> None:
     """Parts 1-3: ms/frame of MDS and MDS+CGRP+H, the GRP+H overhead, the profile."""
     from jaxloc.slam import load_method_config, run_sequence
-    from jaxloc.slam._run import open_for_method
+    from jaxloc.slam import open_for_method
 
     h, w = args.height, args.width
     times = {}

@@ -83,7 +83,7 @@ def ba_metrics(model, bank, n: int, chunk: int = 4) -> dict[str, float]:
     windows per preset (the defaults of :class:`jaxloc.net.BALossConfig`)."""
     import equinox as eqx
 
-    from jaxloc.net._ba_loss import Windows, ba_losses
+    from jaxloc.net import Windows, ba_losses
 
     b = jn.BALossConfig()
     run = eqx.filter_jit(lambda model, win: ba_losses(model, win, n_frames_radius=b.radius, n_iters=b.iters, ba_iters=b.ba_iters)[1])

@@ -76,7 +76,7 @@ def test_results_csv_and_ate_against_independent_reference(scene, evaluated):
 
 def test_batched_runs_equal_separate_runs(scene, evaluated):
     from jaxloc import slam
-    from jaxloc.slam._run import open_for_method, resolve_route
+    from jaxloc.slam import open_for_method, resolve_route
 
     rows = read_results_csv(evaluated / "results.csv")
     cfgs = {

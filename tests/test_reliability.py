@@ -232,7 +232,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     0.57 m against 0.76 m; without stall detection 3.45 m). A stall from frame 1 on is
     not covered: the motion model has seen no motion yet, so it cannot carry the pose."""
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import open_for_method, run_method
+    from jaxloc.slam import open_for_method, run_method
 
     clip = shared_data / "kitti_clip"
     stalled = tmp_path / "stalled"
@@ -291,7 +291,7 @@ def test_a_decode_error_is_the_last_line_and_leaves_no_empty_partial(seq, tmp_pa
 
 def test_the_partial_trajectory_grows_per_frame(seq, tmp_path):
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import open_for_method, run_method
+    from jaxloc.slam import open_for_method, run_method
 
     cfg = load_method_config(_config(tmp_path))
     out = tmp_path / "out"

@@ -23,7 +23,7 @@ def scene(tmp_path_factory):
 def test_member_of_a_batch_equals_the_config_alone(scene):
     # The learned source, where a vmapped batch had moved one config's ATE by ±15 %.
     from jaxloc import slam
-    from jaxloc.slam._run import open_for_method, resolve_route
+    from jaxloc.slam import open_for_method, resolve_route
 
     # flows here are 4–12 px at the 640-px reference width, so thresholds of 6–9 px
     base = [f"height={H}", f"width={W}", "chunk=8", "frontend.buffer_size=5"]

@@ -113,7 +113,7 @@ def test_grp_beats_constant_velocity_at_the_turn(seq_dir, tmp_path):
 
     # predicted poses are not in frames.csv: re-run the step's anticipation from the outputs
     from jaxloc import slam
-    from jaxloc.slam._run import open_for_method, resolve_route
+    from jaxloc.slam import open_for_method, resolve_route
 
     preds = {}
     for name, on in (("cv", False), ("grp", True)):

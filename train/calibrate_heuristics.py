@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloc import net as jn
-from jaxloc.net._train import _warm_start
+from jaxloc.net import warm_start
 from jaxloc.synth import ClipBank
 
 
@@ -59,7 +59,7 @@ def main() -> None:
             ps = [bank.pair(rng, "motion", preset, 4) for _ in range(8)]
             flow = np.stack([p.flow for p in ps])
             valid = np.stack([p.valid for p in ps])
-            init = _warm_start(rng, flow, valid, 1.0, (0.9, 1.1))
+            init = warm_start(rng, flow, valid, 1.0, (0.9, 1.1))
             c = conf_after_one(jnp.asarray(np.stack([p.image1 for p in ps])), jnp.asarray(np.stack([p.image2 for p in ps])), jnp.asarray(init))
             vals.append(np.asarray(c))
         v = np.concatenate(vals)

@@ -264,7 +264,7 @@ def write_orb_outputs(seq, cfg: OrbVoConfig, out_dir: str | os.PathLike, result:
 
     from jaxloc.config import config_to_dict
     from jaxloc.data import Trajectory, write_tum
-    from jaxloc.evaluate._outputs import trajectory_metrics, write_geojson
+    from jaxloc.outputs import trajectory_metrics, write_geojson
     from jaxloc.io import atomic_write_text
 
     out = pathlib.Path(out_dir)

@@ -61,7 +61,7 @@ def weights_available() -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from jaxloc.evaluate import load_methods, plan_eval, plot_sequence, run_eval, tables_markdown, write_results_csv
-    from jaxloc.evaluate._suite import SuiteSequence, default_cache_dir, ensure_sequence
+    from jaxloc.evaluate import SuiteSequence, default_cache_dir, ensure_sequence
     from jaxloc.io import atomic_write_text, check_output_dir
 
     check_output_dir(args.out, reuse=True)  # a file or a read-only folder fails before the rendering

@@ -52,7 +52,7 @@ def add_eval_arguments(p) -> None:
 def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, list[str]]:
     """(sequence paths, names, configs, thresholds, overrides) from the command line and suite."""
     from jaxloc.evaluate import ensure_suite, load_suite
-    from jaxloc.evaluate._suite import resolve_path
+    from jaxloc.evaluate import resolve_path
 
     seqs, names = list(args.seq_dirs), [None] * len(args.seq_dirs)
     configs, thresholds, overrides = args.configs, args.thresholds, list(args.set)
@@ -76,9 +76,9 @@ def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, l
         raise JaxlocError("SEQ_DIR", "no sequences given (SEQ_DIR... or --suite)")
     if not configs:
         raise JaxlocError("--configs", "no method configs given (--configs or a suite's configs)")
-    from jaxloc.evaluate._runs import _unique_names
+    from jaxloc.evaluate import unique_names
 
-    auto = _unique_names(seqs)
+    auto = unique_names(seqs)
     names = [n if n is not None else a for n, a in zip(names, auto)]
     if len(set(names)) != len(names):
         raise JaxlocError("SEQ_DIR", f"sequence names are not unique: {names}")

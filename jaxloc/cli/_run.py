@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from jaxloc.data import SequenceWarning
     from jaxloc.io import check_output_dir
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import PARTIAL_NAME, open_for_method, resolve_route, run_method
+    from jaxloc.slam import PARTIAL_NAME, open_for_method, resolve_route, run_method
 
     out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / pathlib.Path(args.seq_dir).resolve().name / pathlib.Path(args.config).stem
     # before anything is computed; what an interrupted run left may be overwritten

@@ -32,7 +32,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jaxloc.evaluate import grid_configs, parse_grid, run_sweep, write_sweep_outputs
-    from jaxloc.evaluate._runs import _unique_names
+    from jaxloc.evaluate import unique_names
     from jaxloc.slam import load_method_config
 
     from jaxloc.io import check_output_dir
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     for values, reason in skipped:
         print(f"jaxloc: warning: skipping grid point {dict(values)}: {reason}", file=sys.stderr)
     opts = {"max_frames": args.max_frames} if args.max_frames else {}
-    names = _unique_names(args.seq_dirs)
+    names = unique_names(args.seq_dirs)
     rows = run_sweep(args.seq_dirs, names, points, batch=args.batch, ray_address=args.ray, show_progress=not args.no_progress, open_options=opts)
     summary = write_sweep_outputs(args.out, grid, points, skipped, rows, len(args.seq_dirs), base.name)
     print(json.dumps(summary["best"]))

@@ -5,25 +5,13 @@ from __future__ import annotations
 import os
 import pathlib
 
+from jaxloc.data._euroc import euroc_mav_dir
 from jaxloc.data._sequence import StereoSequence
 from jaxloc.errors import JaxlocError
 
 __all__ = ["detect_format", "open_sequence", "sequence_ground_truth", "FORMATS"]
 
 FORMATS = ("kitti", "robotcar", "euroc", "rosbag")
-
-
-def _is_euroc_mav(d: pathlib.Path) -> bool:
-    return (d / "cam0").is_dir() and (d / "cam1").is_dir()
-
-
-def euroc_mav_dir(root: pathlib.Path) -> pathlib.Path | None:
-    """The ``mav0`` folder of an EuRoC sequence given it or its parent, else None."""
-    if (root / "mav0").is_dir():
-        return root / "mav0"
-    if _is_euroc_mav(root) and ((root / "cam0" / "data.csv").exists() or root.name == "mav0"):
-        return root
-    return None
 
 
 def detect_format(path: str | os.PathLike) -> str:

@@ -18,7 +18,6 @@ import numpy as np
 import yaml
 
 from jaxloc.data._common import check_times, find_route, read_gray, read_meta, read_text, warn
-from jaxloc.data._detect import euroc_mav_dir
 from jaxloc.data._poses import interpolate_poses, se3_inverse
 from jaxloc.data._sequence import SequenceSource
 from jaxloc.data._trajectory import read_euroc_gt, read_tum
@@ -26,6 +25,19 @@ from jaxloc.errors import JaxlocError
 from jaxloc.geometry import Pinhole, StereoRig
 
 __all__ = ["open_euroc", "read_euroc_camera", "stereo_rectification"]
+
+
+def _is_euroc_mav(d: pathlib.Path) -> bool:
+    return (d / "cam0").is_dir() and (d / "cam1").is_dir()
+
+
+def euroc_mav_dir(root: pathlib.Path) -> pathlib.Path | None:
+    """The ``mav0`` folder of an EuRoC sequence given it or its parent, else None."""
+    if (root / "mav0").is_dir():
+        return root / "mav0"
+    if _is_euroc_mav(root) and ((root / "cam0" / "data.csv").exists() or root.name == "mav0"):
+        return root
+    return None
 
 
 def read_euroc_camera(path: pathlib.Path) -> dict:

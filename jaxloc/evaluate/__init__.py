@@ -8,7 +8,6 @@ sweeps (batches of configs over one decoding of the frames) and Ray distribution
 """
 
 from jaxloc.evaluate._blur import sequence_blur_index as sequence_blur_index
-from jaxloc.evaluate._outputs import trajectory_metrics as trajectory_metrics, write_run_outputs as write_run_outputs
 from jaxloc.evaluate._plots import plot_sequence as plot_sequence
 from jaxloc.evaluate._ray import ray_available as ray_available, ray_map as ray_map
 from jaxloc.evaluate._results import (
@@ -29,12 +28,15 @@ from jaxloc.evaluate._runs import (
     resume_tasks as resume_tasks,
     run_eval as run_eval,
     run_fingerprint as run_fingerprint,
+    unique_names as unique_names,
 )
 from jaxloc.evaluate._suite import (
     Suite as Suite,
     SuiteSequence as SuiteSequence,
     default_cache_dir as default_cache_dir,
+    ensure_sequence as ensure_sequence,
     ensure_suite as ensure_suite,
+    resolve_path as resolve_path,
     load_suite as load_suite,
 )
 from jaxloc.evaluate._sweep import (

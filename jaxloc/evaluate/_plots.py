@@ -38,7 +38,7 @@ def plot_sequence(seq_name: str, seq_path, rows: list[dict], out_dir) -> list[pa
     import matplotlib.pyplot as plt
 
     from jaxloc.data import Trajectory, open_sequence, read_tum
-    from jaxloc.evaluate._runs import _route_for
+    from jaxloc.evaluate._runs import route_for_outputs
     from jaxloc.viz import Track, save_figure, trajectory_figure
 
     out = pathlib.Path(out_dir)
@@ -47,7 +47,7 @@ def plot_sequence(seq_name: str, seq_path, rows: list[dict], out_dir) -> list[pa
         warnings.simplefilter("ignore")
         seq = open_sequence(seq_path)
     gt = Trajectory.from_matrices(seq.times, seq.poses) if seq.poses is not None else None
-    loaded = _route_for(seq, None)
+    loaded = route_for_outputs(seq, None)
     route_xz = None
     if loaded is not None:
         r = loaded.route

@@ -22,7 +22,7 @@ from jaxloc.errors import JaxlocError
 
 __all__ = [
     "MethodSpec", "EvalTask", "ORB_VO", "load_methods", "plan_eval", "execute_task", "run_eval", "run_dir_name",
-    "run_fingerprint", "resume_tasks", "repeat_options", "SENSOR_NOISE_DN",
+    "run_fingerprint", "resume_tasks", "unique_names", "repeat_options", "SENSOR_NOISE_DN",
 ]  # fmt: skip
 
 ORB_VO = "orb-vo"  # the token that names the sparse baseline in --configs
@@ -145,7 +145,8 @@ def _group_key(cfg) -> tuple:
     return static_key(cfg) + route_prep
 
 
-def _unique_names(paths: Sequence[str]) -> list[str]:
+def unique_names(paths: Sequence[str]) -> list[str]:
+    """One name per sequence path: the folder's name, ``-2``, ``-3`` ... for repeats."""
     names, seen = [], {}
     for p in paths:
         base = pathlib.Path(p).resolve().name or "sequence"
@@ -183,7 +184,7 @@ def plan_eval(
     methods = _label_flags(list(methods))
     opts = tuple(sorted((open_options or {}).items()))
     tasks: list[EvalTask] = []
-    names = list(names) if names is not None else _unique_names(seq_dirs)
+    names = list(names) if names is not None else unique_names(seq_dirs)
     for path, name in zip(seq_dirs, names):
         if not pathlib.Path(path).exists():
             raise JaxlocError(path, "no such sequence folder")
@@ -323,44 +324,39 @@ def _execute(task: EvalTask, progress: Callable[[int], None] | None) -> list[dic
 
         m = task.methods[0]
         seq = open_for_orb(task.seq_path, m.cfg, **opts)
-        loaded = _route_for(seq, None)
+        loaded = route_for_outputs(seq, None)
         result = run_orb_vo(seq, m.cfg, progress=progress)
         d = seq_root / run_dir_name(m, task.repeat)
         metrics = write_orb_outputs(seq, m.cfg, d, result, loaded)
         return [_row(task, m, metrics, d)]
-    from jaxloc.slam import run_batch
-    from jaxloc.evaluate._outputs import write_run_outputs
-    from jaxloc.slam._run import open_for_method, resolve_route
+    from jaxloc.slam import open_for_method, resolve_route, run_batch, write_outputs
 
     cfgs = [m.cfg for m in task.methods]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         seq = open_for_method(task.seq_path, cfgs[0], **opts)
     grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
-    loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else _route_for(seq, cfgs[0])
+    loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else route_for_outputs(seq, cfgs[0])
     route = loaded.route if (loaded is not None and grp_cfg is not None) else None
     results = run_batch(seq, cfgs, route, progress=progress)
     for m, res in zip(task.methods, results):
         d = seq_root / run_dir_name(m, task.repeat)
-        metrics = write_run_outputs(seq, m.cfg, d, res, loaded, config_path=m.config_path, batch=len(cfgs))
+        metrics = write_outputs(seq, m.cfg, d, res, loaded, config_path=m.config_path, batch=len(cfgs))
         rows.append(_row(task, m, metrics, d))
     return rows
 
 
-def _route_for(seq, cfg):
+def route_for_outputs(seq, cfg):
     """The sequence's route (for geo-referencing outputs only), or None."""
     if seq.route_path is None:
         return None
     from jaxloc.grp import GrpConfig
-    from jaxloc.slam import MethodConfig
-    from jaxloc.slam._run import resolve_route
+    from jaxloc.slam import sequence_route
 
-    base = cfg if cfg is not None else MethodConfig()
-    probe = dataclasses.replace(base, grp=dataclasses.replace(base.grp if cfg is not None else GrpConfig(), enabled=True))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return resolve_route(seq, probe, fallback=True)
+            return sequence_route(seq, cfg.grp if cfg is not None else GrpConfig(), fallback=True)
     except JaxlocError:
         return None
 

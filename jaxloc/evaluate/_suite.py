@@ -30,7 +30,7 @@ from typing import Literal
 from jaxloc.config import config_to_dict, load_config
 from jaxloc.errors import JaxlocError
 
-__all__ = ["SuiteSequence", "Suite", "load_suite", "default_cache_dir", "ensure_sequence", "ensure_suite"]
+__all__ = ["SuiteSequence", "Suite", "load_suite", "default_cache_dir", "ensure_sequence", "ensure_suite", "resolve_path"]
 
 
 @dataclasses.dataclass(frozen=True)

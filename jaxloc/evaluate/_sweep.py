@@ -117,9 +117,8 @@ def grid_configs(base, grid: Sequence[tuple[str, list[float]]], source: str = "-
 def sweep_task(task: SweepTask) -> list[dict]:
     """Evaluate one batch of grid points on one sequence (one :func:`jaxloc.slam.run_batch`); rows of metrics."""
     from jaxloc.data import Trajectory
-    from jaxloc.slam import run_batch
-    from jaxloc.evaluate._outputs import trajectory_metrics
-    from jaxloc.slam._run import open_for_method, resolve_route
+    from jaxloc.outputs import trajectory_metrics
+    from jaxloc.slam import open_for_method, resolve_route, run_batch
 
     cfgs = [p.cfg for p in task.points]
     with warnings.catch_warnings():

@@ -36,7 +36,9 @@ from jaxloc.net._train import (
     make_windows as make_windows,
     train as train,
     validation_pairs as validation_pairs,
+    warm_start as warm_start,
 )
+from jaxloc.net._ba_loss import Windows as Windows, ba_losses as ba_losses
 from jaxloc.net._weights import (
     DEFAULT_WEIGHTS as DEFAULT_WEIGHTS,
     default_weights_path as default_weights_path,

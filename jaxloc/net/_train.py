@@ -37,6 +37,7 @@ from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
 from jaxloc.net._weights import load_weights, save_weights
 
 __all__ = [
+    "warm_start",
     "BALossConfig", "DataConfig", "TrainConfig", "bank_windows", "make_batch", "make_windows", "make_optimizer", "make_train_step", "train",
     "validation_pairs", "validation_windows",
 ]  # fmt: skip
@@ -260,7 +261,7 @@ def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
         "flow": flow,
         "valid": valid,
         "step_fraction": rng.uniform(d.step_fraction_min, 1.0, cfg.batch).astype(np.float32),
-        "init_flow8": _warm_start(rng, flow, valid, d.warm_fraction, d.warm_scale),
+        "init_flow8": warm_start(rng, flow, valid, d.warm_fraction, d.warm_scale),
     }
     if cfg.ba.weight > 0:
         out["windows"] = make_windows(cfg, rng, cfg.ba.windows)
@@ -305,7 +306,7 @@ def bank_windows(bank, rng: np.random.Generator, n: int, b: BALossConfig, preset
     }
 
 
-def _warm_start(rng: np.random.Generator, flow: np.ndarray, valid: np.ndarray, fraction: float, scale=(0.3, 1.9)) -> np.ndarray:
+def warm_start(rng: np.random.Generator, flow: np.ndarray, valid: np.ndarray, fraction: float, scale=(0.3, 1.9)) -> np.ndarray:
     """Initial 1/8-resolution flow per pair: zero, or (`fraction` of pairs) the block-mean
     ground truth, scaled and perturbed (blocks without valid pixels take the pair's mean)."""
     B, H, W, _ = flow.shape

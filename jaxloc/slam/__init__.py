@@ -36,6 +36,14 @@ from jaxloc.slam._driver import (
     run_sequence as run_sequence,
     static_key as static_key,
 )
+from jaxloc.slam._run import (
+    PARTIAL_NAME as PARTIAL_NAME,
+    open_for_method as open_for_method,
+    resolve_route as resolve_route,
+    run_method as run_method,
+    sequence_route as sequence_route,
+    write_outputs as write_outputs,
+)
 from jaxloc.slam._source import (
     CorrespondenceSource as CorrespondenceSource,
     EdgeRevision as EdgeRevision,

@@ -30,18 +30,13 @@ from jaxloc.config import config_to_dict, dump_config
 from jaxloc.data import SequenceWarning, Trajectory, open_sequence, write_tum
 from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_text
+from jaxloc.outputs import FRAME_COLUMNS, frames_csv, trajectory_metrics, write_geojson
 from jaxloc.slam._config import MethodConfig
 from jaxloc.slam._driver import RunResult, run_sequence
 
-__all__ = ["PARTIAL_NAME", "open_for_method", "resolve_route", "run_method", "write_outputs", "trajectory_metrics", "write_geojson", "FRAME_COLUMNS"]
+__all__ = ["PARTIAL_NAME", "open_for_method", "resolve_route", "sequence_route", "run_method", "write_outputs"]
 
 PARTIAL_NAME = "trajectory.tum.partial"  # what an interrupted run leaves in its folder
-
-FRAME_COLUMNS = (
-    "frame", "t", "is_keyframe", "confidence", "flow", "threshold", "mode", "used_grp", "replaced",
-    "culled", "forced", "bad_frame", "ba_ok", "ba_result", "n_buffer", "stalled",
-)  # fmt: skip
-
 
 def open_for_method(path, cfg: MethodConfig, **options):
     """Open a sequence at the method's working resolution (loader warnings pass through)."""
@@ -57,6 +52,15 @@ def resolve_route(seq, cfg: MethodConfig, route_path=None, fallback: bool = Fals
     """
     if not cfg.grp.enabled:
         return None
+    return sequence_route(seq, cfg.grp, route_path, fallback, start_latlon)
+
+
+def sequence_route(seq, grp_cfg, route_path=None, fallback: bool = False, start_latlon=None):
+    """The sequence's route, prepared by `grp_cfg` (a :class:`jaxloc.grp.GrpConfig`,
+    enabled or not) and aligned at the start: `start_latlon`, else the folder's
+    ``meta.json`` start, else the route's first point. `route_path` overrides the
+    folder's route file; without either, an error, or with `fallback` a warning and None.
+    """
     from jaxloc.grp import load_route_for_sequence
 
     path = route_path if route_path is not None else seq.route_path
@@ -71,18 +75,7 @@ def resolve_route(seq, cfg: MethodConfig, route_path=None, fallback: bool = Fals
         start = tuple(float(v) for v in seq.meta["start_latlon"])
     if start is None:
         start = jaxlie.SE3.identity()
-    return load_route_for_sequence(path, start, cfg.grp, fallback=fallback)
-
-
-def _frames_csv(index: np.ndarray, times: np.ndarray, o: dict[str, np.ndarray]) -> str:
-    rows = [",".join(FRAME_COLUMNS)]
-    for k in range(len(times)):
-        vals = [str(int(index[k])), f"{times[k]:.6f}"]
-        for c in FRAME_COLUMNS[2:]:
-            v = o[c][k]
-            vals.append(f"{float(v):.6g}" if np.issubdtype(np.asarray(v).dtype, np.floating) else str(int(v)))
-        rows.append(",".join(vals))
-    return "\n".join(rows) + "\n"
+    return load_route_for_sequence(path, start, grp_cfg, fallback=fallback)
 
 
 def _tum_rows(times: np.ndarray, wxyz_xyz: np.ndarray) -> str:
@@ -202,45 +195,6 @@ def _write_all(fd: int, data: bytes) -> None:
         data = data[os.write(fd, data) :]
 
 
-def trajectory_metrics(seq, est: Trajectory) -> dict:
-    """ATE (7-DoF Sim3, and on the ground plane), SE3 ATE and RPE (m) against the
-    sequence's GT; {} without GT, ``ate_error`` when the alignment is degenerate."""
-    from jaxloc.metrics import ate, rpe
-
-    if seq.poses is None or len(est.timestamps) < 3:
-        return {}
-    gt = Trajectory.from_matrices(seq.times, seq.poses)
-    out: dict = {"gt_length_m": float(gt.path_length())}
-    try:
-        out["ate_m"] = ate(gt, est, "sim3").rmse
-        out["ate_2d_m"] = ate(gt, est, "sim3", two_d=True).rmse
-        out["ate_se3_m"] = ate(gt, est, "se3").rmse
-        out["rpe_m"] = rpe(gt, est).rmse
-    except JaxlocError as e:  # degenerate (a vehicle that never moved, too few poses)
-        out["ate_error"] = e.problem
-    return out
-
-
-def write_geojson(path: str | os.PathLike, loaded_route, positions_world: np.ndarray, name: str) -> bool:
-    """Estimate in lon/lat (GeoJSON LineString) via the route's geo-reference; False
-    when there is none."""
-    if loaded_route is None:
-        return False
-    latlon = loaded_route.geo.world_to_latlon(np.asarray(positions_world)[:, [0, 2]])
-    geo = {
-        "type": "FeatureCollection",
-        "features": [
-            {
-                "type": "Feature",
-                "properties": {"name": name, "frames": int(len(latlon))},
-                "geometry": {"type": "LineString", "coordinates": [[float(lo), float(la)] for la, lo in latlon]},
-            }
-        ],
-    }
-    atomic_write_text(path, json.dumps(geo))
-    return True
-
-
 def write_outputs(
     seq, cfg, out_dir, result: RunResult, loaded_route=None, *, config_path=None, batch: int = 1, wall_s: float | None = None
 ) -> dict:
@@ -254,7 +208,7 @@ def write_outputs(
     o = result.outputs
     est = Trajectory.from_matrices(result.times, result.poses)
     write_tum(out / "trajectory.tum", est)
-    atomic_write_text(out / "frames.csv", _frames_csv(np.arange(len(result.times)), result.times, o))
+    atomic_write_text(out / "frames.csv", frames_csv(np.arange(len(result.times)), result.times, o))
     dump_config(cfg, out / "config.yaml")
     metrics = {
         "method": cfg.name,

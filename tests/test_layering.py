@@ -1,0 +1,52 @@
+"""The package's layering, read from the import statements: every subpackage imports
+only from lower layers, and only through another package's public ``__init__``."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# lower number = lower layer; a package may import only from strictly lower layers
+LAYERS = {
+    "errors": 0,
+    "io": 1, "geometry": 1, "viz": 1, "classical": 1,
+    "config": 2, "data": 2, "grp": 2, "ba": 2, "image": 2, "heuristics": 2,
+    "metrics": 3, "osm": 3,
+    "outputs": 4, "synth": 4,
+    "net": 5, "baselines": 5,
+    "slam": 6,
+    "evaluate": 7,
+    "cli": 8, "__main__": 9, "__init__": 9,
+}  # fmt: skip
+
+
+def _imports(path: pathlib.Path):
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and (node.module == "jaxloc" or node.module.startswith("jaxloc.")):
+            mods = [node.module] if node.module != "jaxloc" else [f"jaxloc.{a.name}" for a in node.names]
+            yield from ((node.lineno, m) for m in mods)
+        elif isinstance(node, ast.Import):
+            yield from ((node.lineno, a.name) for a in node.names if a.name.startswith("jaxloc."))
+
+
+def test_imports_run_down_the_layers_through_public_modules():
+    bad = []
+    for f in sorted((ROOT / "jaxloc").rglob("*.py")):
+        own = f.relative_to(ROOT / "jaxloc").parts[0].removesuffix(".py")
+        assert own in LAYERS, f"{own} has no layer"
+        for line, mod in _imports(f):
+            parts = mod.split(".")
+            tgt = parts[1]
+            if tgt == own:
+                continue
+            where = f"{f.relative_to(ROOT)}:{line} imports {mod}"
+            if LAYERS.get(tgt, 99) >= LAYERS[own]:
+                bad.append(where + " (not a lower layer)")
+            if len(parts) > 2 and parts[2].startswith("_"):
+                bad.append(where + " (another package's private module)")
+    for top in ("eval", "train"):
+        for f in sorted((ROOT / top).rglob("*.py")):
+            bad += [f"{f.relative_to(ROOT)}:{line} imports {mod}" for line, mod in _imports(f) if any(p.startswith("_") for p in mod.split(".")[2:3])]
+    assert not bad, "\n".join(bad)
