@@ -35,10 +35,10 @@ import jaxloc.ba as ba
 def _solver(max_steps: int):
     @eqx.filter_jit
     def run(w):
-        return ba.solve(
-            w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo,
-            w.target, w.weight, w.eta, n_fixed=1, max_steps=max_steps,
-        )  # fmt: skip
+        problem = ba.make_problem(
+            w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight, w.eta, n_fixed=1
+        )
+        return ba.solve(problem, max_steps=max_steps)
 
     return run
 

@@ -121,15 +121,15 @@ def _profile(cfg, seq) -> dict:
     tgt = jnp.broadcast_to(pixel_grid(h, w), (E, h, w, 2))
     wgt = jnp.full((E, h, w, 2), 0.5)
     solve = eqx.filter_jit(
-        lambda P, d: ba.solve(P, d, pipe.rig.cam, pipe.rig.baseline, pipe.ii, pipe.jj, pipe.is_stereo, tgt, wgt, inv * 0 + 1e-3,
-                              n_fixed=1, max_steps=cfg.frontend.ba_steps + 1).cost  # fmt: skip
+        lambda P, d: ba.solve(ba.make_problem(P, d, pipe.rig.cam, pipe.rig.baseline, pipe.ii, pipe.jj, pipe.is_stereo, tgt, wgt,
+                                              inv * 0 + 1e-3, n_fixed=1), max_steps=cfg.frontend.ba_steps + 1).cost  # fmt: skip
     )
     res["window_ba_ms"] = _time(solve, poses, inv, repeats=3)
     P2 = jaxlie.SE3(poses.wxyz_xyz[:2])
     mo = eqx.filter_jit(
-        lambda P, d: ba.solve_motion_only(P, d, pipe.rig.cam, pipe.rig.baseline, jnp.zeros(1, jnp.int32), jnp.ones(1, jnp.int32),
-                                          jnp.zeros(1, bool), tgt[:1], wgt[:1], free=jnp.array([False, True]),
-                                          max_steps=cfg.frontend.track_ba_steps + 1).cost  # fmt: skip
+        lambda P, d: ba.solve(ba.make_problem(P, d, pipe.rig.cam, pipe.rig.baseline, jnp.zeros(1, jnp.int32), jnp.ones(1, jnp.int32),
+                                              jnp.zeros(1, bool), tgt[:1], wgt[:1], n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0),
+                              motion_only=True, max_steps=cfg.frontend.track_ba_steps + 1).cost  # fmt: skip
     )
     res["tracking_ba_ms"] = _time(mo, P2, inv[:2])
     return res

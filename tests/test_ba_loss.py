@@ -115,7 +115,7 @@ def test_ba_from_the_perturbed_start_recovers_the_poses_on_exact_targets():
     target = _induced(cam, b, T_gt, rho, ii, jj, st)
     T0 = jaxlie.SE3(jnp.asarray(perturb_poses(rng, np.asarray(T_gt.wxyz_xyz), 0.1, 0.01)))
     e0, _ = _geodesic(T_gt, T0, ii, jj)
-    res = ba.gauss_newton(T0, rho, cam, b, ii, jj, st, target, jnp.ones(target.shape), jnp.full(rho.shape, 1e-3), num_iters=6)
+    res = ba.gauss_newton(ba.make_problem(T0, rho, cam, b, ii, jj, st, target, jnp.ones(target.shape), jnp.full(rho.shape, 1e-3)), num_iters=6)
     e1, r1 = _geodesic(T_gt, res.poses, ii, jj)
     print(float(e0[~st].mean()), float(e1[~st].mean()))
     assert float(e0[~st].mean()) > 0.05

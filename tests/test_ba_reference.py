@@ -237,10 +237,11 @@ def gn_fn(window):
     w = window
 
     def loss(weight_scale, target_shift):
-        r = ba.gauss_newton(
+        problem = ba.make_problem(
             w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo,
-            w.target + target_shift, w.weight * weight_scale, w.eta, n_fixed=1, num_iters=3,
+            w.target + target_shift, w.weight * weight_scale, w.eta, n_fixed=1,
         )  # fmt: skip
+        r = ba.gauss_newton(problem, num_iters=3)
         value = jnp.sum(r.poses.translation() ** 2) + jnp.mean(r.invdepth**2)
         return value, (r.cost, r.initial_cost)
 

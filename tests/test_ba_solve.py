@@ -24,10 +24,10 @@ SEED = 5
 
 @eqx.filter_jit
 def _solve(w, weight, target, free, pose_mask, poses, invdepth):
-    return ba.solve(
-        poses, invdepth, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, target, weight, w.eta,
-        n_fixed=0, free=free, pose_mask=pose_mask, max_steps=25,
-    )  # fmt: skip
+    problem = ba.make_problem(
+        poses, invdepth, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, target, weight, w.eta, n_fixed=0, free=free, pose_mask=pose_mask
+    )
+    return ba.solve(problem, max_steps=25)
 
 
 def _run(w, weight=None, target=None, free=None, pose_mask=None, poses=None, invdepth=None):
@@ -152,9 +152,10 @@ def test_motion_only_tracks_one_frame(clean):
     poses = SE3(params)
     free = jnp.arange(K) == K - 1
     f = eqx.filter_jit(
-        lambda w, poses, free: ba.solve_motion_only(
-            poses, w.invdepth_gt, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight,
-            free=free, max_steps=15,
+        lambda w, poses, free: ba.solve(
+            ba.make_problem(poses, w.invdepth_gt, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight,
+                            n_fixed=0, free=free, min_invdepth=0.0),
+            motion_only=True, max_steps=15,
         )  # fmt: skip
     )
     res = f(clean, poses, free)

@@ -250,6 +250,14 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     print({k: (v["ate_m"], v["stalled_frames"]) for k, v in m.items()})
     assert m["real"]["stalled_frames"] == 0 and m["stalled"]["stalled_frames"] == 10
     assert m["stalled"]["ate_m"] <= 1.2 * m["real"]["ate_m"]
+    # The real run is the shipped method on real images; refactors must not move it.
+    # tests/fixtures/kitti_clip_mds.tum is `jaxloc run ../shared/data/kitti_clip --config
+    # configs/mds.yaml`; bitwise equal on the machine that wrote it, 1e-4 m allows another
+    # CPU's vector code (a batch-shape change once moved 379 frames by < 1e-4 m).
+    ref = read_tum(ROOT / "tests" / "fixtures" / "kitti_clip_mds.tum")
+    got = read_tum(tmp_path / "real" / "trajectory.tum")
+    np.testing.assert_allclose(got.timestamps, ref.timestamps, atol=1e-9)
+    np.testing.assert_allclose(got.positions, ref.positions, atol=1e-4)
 
 
 # --------------------------------------------------------------------------- failing runs

@@ -13,12 +13,17 @@ Layout (K keyframes, E edges, feature maps H × W; shapes static, padded edges w
 - `n_fixed` (static int): the first poses are held (gauge); `pose_mask` (K,): False =
   empty slot, held and regularised; `free` (K,): optional, False = held.
 
-Solvers (all jittable, none jitted — wrap in ``eqx.filter_jit``):
+A window is one :class:`BAProblem` pytree, built once by :func:`make_problem` from the
+layout above; the solvers take it and their own options (all jittable, none jitted —
+wrap in ``eqx.filter_jit``)::
+
+    problem = ba.make_problem(poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, eta)
+    res = ba.solve(problem, max_steps=5)
 
 - :func:`solve` → :class:`BAResult` — LM through ``optx.least_squares`` with
   :class:`SchurLevenbergMarquardt` (optimistix's Gauss–Newton + ``ClassicalTrustRegion``
-  + :class:`SchurDampedNewtonDescent`), ``throw=False``: read ``result``.
-- :func:`solve_motion_only` — depths held, only free poses move (tracking).
+  + :class:`SchurDampedNewtonDescent`), ``throw=False``: read ``result``;
+  ``motion_only=True``: depths held, only free poses move (tracking).
 - :func:`gauss_newton` — fixed-iteration damped GN as a ``lax.scan`` (DROID's inner BA),
   differentiable, for training.
 
@@ -27,15 +32,13 @@ Building blocks: :func:`make_problem` / :class:`BAProblem`, :func:`residuals`,
 :func:`schur_solve`; :func:`synthetic_window` for tests and benchmarks.
 """
 
-from jaxloc.ba._gauss_newton import gauss_newton as gauss_newton, gauss_newton_problem as gauss_newton_problem
+from jaxloc.ba._gauss_newton import gauss_newton as gauss_newton
 from jaxloc.ba._lm import (
     BAResult as BAResult,
     SchurDampedNewtonDescent as SchurDampedNewtonDescent,
     SchurLevenbergMarquardt as SchurLevenbergMarquardt,
     scaled_residuals as scaled_residuals,
     solve as solve,
-    solve_motion_only as solve_motion_only,
-    solve_problem as solve_problem,
     variable_scale as variable_scale,
 )
 from jaxloc.ba._normal import (

@@ -15,20 +15,17 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import jaxlie
 import optimistix as optx
-from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxloc.ba._lm import BAResult
 from jaxloc.ba._normal import normal_equations, pose_solve, schur_solve
-from jaxloc.ba._problem import DEFAULT_MIN_INVDEPTH, BAProblem, make_problem
+from jaxloc.ba._problem import BAProblem
 from jaxloc.ba._residuals import cost_at, edge_jacobians, se3_exp
-from jaxloc.geometry import Pinhole
 
-__all__ = ["gauss_newton", "gauss_newton_problem"]
+__all__ = ["gauss_newton"]
 
 
-def gauss_newton_problem(
+def gauss_newton(
     problem: BAProblem,
     *,
     num_iters: int = 2,
@@ -37,7 +34,20 @@ def gauss_newton_problem(
     depth_damping: float = 1e-7,
     motion_only: bool = False,
 ) -> BAResult:
-    """Run ``num_iters`` damped Gauss–Newton iterations on a :class:`BAProblem`."""
+    """DROID-style fixed-iteration BA of a :class:`BAProblem` (a ``lax.scan``),
+    differentiable end to end.
+
+    **Options:**
+
+    - `num_iters`: Gauss–Newton iterations (static).
+    - `pose_damping` ε and `relative_damping` λ_rel: pose block ``+= ε + λ_rel diag``
+      (DROID-SLAM's ``ep = 0.1``, ``lm = 1e-4``).
+    - `depth_damping`: constant added to ``η`` on the depth block.
+    - `motion_only`: depths held, only poses updated.
+
+    ``cost`` is the objective of :func:`jaxloc.ba.solve` (η anchored at the input);
+    ``result`` is always ``successful``.
+    """
     K = problem.num_keyframes
     H, W = problem.shape
     dtype = problem.invdepth.dtype
@@ -69,54 +79,4 @@ def gauss_newton_problem(
         initial_cost=cost0,
         num_steps=jnp.asarray(num_iters),
         num_accepted=jnp.asarray(num_iters),
-    )
-
-
-def gauss_newton(
-    poses: jaxlie.SE3,
-    invdepth: Float[ArrayLike, "K H W"],
-    cam: Pinhole,
-    baseline: Float[ArrayLike, ""],
-    ii: Int[ArrayLike, " E"],
-    jj: Int[ArrayLike, " E"],
-    is_stereo: Bool[ArrayLike, " E"],
-    target: Float[ArrayLike, "E H W 2"],
-    weight: Float[ArrayLike, "E H W 2"],
-    eta: Float[ArrayLike, "K H W"] | None = None,
-    *,
-    n_fixed: int = 1,
-    pose_mask: Bool[ArrayLike, " K"] | None = None,
-    free: Bool[ArrayLike, " K"] | None = None,
-    num_iters: int = 2,
-    pose_damping: float = 0.1,
-    relative_damping: float = 1e-4,
-    depth_damping: float = 1e-7,
-    min_invdepth: float = DEFAULT_MIN_INVDEPTH,
-    motion_only: bool = False,
-) -> BAResult:
-    """DROID-style fixed-iteration BA (a ``lax.scan``), differentiable end to end.
-
-    Same inputs as :func:`jaxloc.ba.solve` (poses **T_world_cam** (K,), invdepth
-    (K, H, W) 1/m, target/weight (E, H, W, 2), eta (K, H, W)), and:
-
-    - `num_iters`: Gauss–Newton iterations (static).
-    - `pose_damping` ε and `relative_damping` λ_rel: pose block ``+= ε + λ_rel diag``
-      (DROID-SLAM's ``ep = 0.1``, ``lm = 1e-4``).
-    - `depth_damping`: constant added to ``η`` on the depth block.
-    - `motion_only`: depths held, only poses updated.
-
-    ``cost`` is the objective of :func:`jaxloc.ba.solve` (η anchored at the input);
-    ``result`` is always ``successful``.
-    """
-    problem = make_problem(
-        poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, eta,
-        n_fixed=n_fixed, pose_mask=pose_mask, free=free, min_invdepth=min_invdepth,
-    )  # fmt: skip
-    return gauss_newton_problem(
-        problem,
-        num_iters=num_iters,
-        pose_damping=pose_damping,
-        relative_damping=relative_damping,
-        depth_damping=depth_damping,
-        motion_only=motion_only,
     )

@@ -24,12 +24,11 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 import optimistix as optx
-from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree, Scalar
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree, Scalar
 
 from jaxloc.ba._normal import NormalEquations, PoseNormalEquations, normal_equations, pose_solve, schur_solve
-from jaxloc.ba._problem import DEFAULT_MIN_INVDEPTH, BAProblem, make_problem
+from jaxloc.ba._problem import BAProblem
 from jaxloc.ba._residuals import edge_jacobians, residuals, retract
-from jaxloc.geometry import Pinhole
 
 __all__ = [
     "BAResult",
@@ -38,8 +37,6 @@ __all__ = [
     "variable_scale",
     "scaled_residuals",
     "solve",
-    "solve_motion_only",
-    "solve_problem",
 ]
 
 
@@ -214,7 +211,7 @@ class SchurLevenbergMarquardt(optx.AbstractGaussNewton):
             self.verbose = _print_verbose if verbose else _no_verbose
 
 
-def solve_problem(
+def solve(
     problem: BAProblem,
     *,
     motion_only: bool = False,
@@ -224,7 +221,28 @@ def solve_problem(
     initial_damping: float = 1e-3,
     norm: Callable[[PyTree], Scalar] = optx.rms_norm,
 ) -> BAResult:
-    """LM-solve a :class:`BAProblem` (see :func:`solve`); jittable, ``throw=False``."""
+    """Dense BA of a keyframe window (a :class:`BAProblem`, :func:`make_problem`), LM via optimistix.
+
+    Minimises ``½ Σ_e Σ_px w ‖π(T_j T_i⁻¹ X_i(ρ)) − target‖² + ½ Σ η (ρ − ρ_init)²``
+    over the free poses and all inverse depths, with the Schur-structured LM of
+    :class:`SchurLevenbergMarquardt`. Jittable (the options are static: wrap in
+    ``eqx.filter_jit``); never raises on a failed solve — read ``result``.
+
+    **Options:**
+
+    - `motion_only`: inverse depths held, only the free poses move; the pose system
+      (6K) is solved by Cholesky inside the same LM. Tracking a frame against
+      keyframes: give it a slot, edges keyframe → frame with the keyframes' depths,
+      ``free`` True only on its slot (and ``min_invdepth=0`` in the problem: the
+      keyframes' depths are taken as they are).
+    - `max_steps`: optimistix steps (each evaluates one trial point; the first only
+      evaluates the start, so ``max_steps = n + 1`` allows n updates).
+    - `rtol`, `atol`: Cauchy termination (RMS of scaled-variable and residual changes).
+    - `initial_damping`: μ₀, the initial LM damping relative to ``diag(JᵀJ)``.
+    - `norm`: the norm of the termination test.
+
+    **Returns:** a :class:`BAResult` (poses as **T_world_cam**).
+    """
     K = problem.num_keyframes
     s_p, s_d, cost0 = variable_scale(problem, initial_damping)
     descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only)
@@ -255,85 +273,3 @@ def solve_problem(
     )
 
 
-def solve(
-    poses: jaxlie.SE3,
-    invdepth: Float[ArrayLike, "K H W"],
-    cam: Pinhole,
-    baseline: Float[ArrayLike, ""],
-    ii: Int[ArrayLike, " E"],
-    jj: Int[ArrayLike, " E"],
-    is_stereo: Bool[ArrayLike, " E"],
-    target: Float[ArrayLike, "E H W 2"],
-    weight: Float[ArrayLike, "E H W 2"],
-    eta: Float[ArrayLike, "K H W"] | None = None,
-    *,
-    n_fixed: int = 1,
-    pose_mask: Bool[ArrayLike, " K"] | None = None,
-    free: Bool[ArrayLike, " K"] | None = None,
-    max_steps: int = 10,
-    rtol: float = 1e-3,
-    atol: float = 1e-3,
-    initial_damping: float = 1e-3,
-    min_invdepth: float = DEFAULT_MIN_INVDEPTH,
-) -> BAResult:
-    """Dense BA of a keyframe window: poses and inverse depths, LM via optimistix.
-
-    Minimises ``½ Σ_e Σ_px w ‖π(T_j T_i⁻¹ X_i(ρ)) − target‖² + ½ Σ η (ρ − ρ_init)²``
-    over the free poses and all inverse depths, with the Schur-structured LM of
-    :class:`SchurLevenbergMarquardt`. Jittable (``n_fixed``, ``max_steps`` and the
-    floats are static: wrap in ``eqx.filter_jit``); never raises on a failed solve —
-    read ``result``.
-
-    **Arguments:** as :func:`jaxloc.ba.make_problem` (poses are **T_world_cam** (K,),
-    invdepth (K, H, W) 1/m, target/weight (E, H, W, 2) px / confidence, eta (K, H, W)),
-    and:
-
-    - `max_steps`: optimistix steps (each evaluates one trial point; the first only
-      evaluates the start, so ``max_steps = n + 1`` allows n updates).
-    - `rtol`, `atol`: Cauchy termination (RMS of scaled-variable and residual changes).
-    - `initial_damping`: μ₀, the initial LM damping relative to ``diag(JᵀJ)``.
-    - `min_invdepth`: lower clamp on inverse depth (1/m).
-
-    **Returns:** a :class:`BAResult` (poses as **T_world_cam**).
-    """
-    problem = make_problem(
-        poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, eta,
-        n_fixed=n_fixed, pose_mask=pose_mask, free=free, min_invdepth=min_invdepth,
-    )  # fmt: skip
-    return solve_problem(
-        problem, max_steps=max_steps, rtol=rtol, atol=atol, initial_damping=initial_damping
-    )
-
-
-def solve_motion_only(
-    poses: jaxlie.SE3,
-    invdepth: Float[ArrayLike, "K H W"],
-    cam: Pinhole,
-    baseline: Float[ArrayLike, ""],
-    ii: Int[ArrayLike, " E"],
-    jj: Int[ArrayLike, " E"],
-    is_stereo: Bool[ArrayLike, " E"],
-    target: Float[ArrayLike, "E H W 2"],
-    weight: Float[ArrayLike, "E H W 2"],
-    *,
-    n_fixed: int = 0,
-    pose_mask: Bool[ArrayLike, " K"] | None = None,
-    free: Bool[ArrayLike, " K"] | None = None,
-    max_steps: int = 10,
-    rtol: float = 1e-3,
-    atol: float = 1e-3,
-    initial_damping: float = 1e-3,
-) -> BAResult:
-    """Motion-only BA: inverse depths held, only the free poses move (same layout).
-
-    Used to track a non-keyframe against keyframes: give it a slot, edges keyframe →
-    frame with the keyframes' depths, and ``free`` True only on its slot. The pose
-    system (6K) is solved by Cholesky inside the same optimistix LM.
-    """
-    problem = make_problem(
-        poses, invdepth, cam, baseline, ii, jj, is_stereo, target, weight, None,
-        n_fixed=n_fixed, pose_mask=pose_mask, free=free, min_invdepth=0.0,
-    )  # fmt: skip
-    return solve_problem(
-        problem, motion_only=True, max_steps=max_steps, rtol=rtol, atol=atol, initial_damping=initial_damping
-    )

@@ -126,7 +126,7 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
         target = c1 + out.delta
         weight = jnp.repeat(out.confidence[..., None], 2, axis=-1)
         eta = jnp.einsum("ek,ehw->khw", onehot, out.eta)
-        res = ba.gauss_newton(T, rho, cam, win.baseline, ii, jj, st, target, weight, eta, n_fixed=1, num_iters=ba_iters)
+        res = ba.gauss_newton(ba.make_problem(T, rho, cam, win.baseline, ii, jj, st, target, weight, eta, n_fixed=1), num_iters=ba_iters)
         est = _induced(cam, win.baseline, res.poses, res.invdepth, ii, jj, st)
         dt, dr = _geodesic(T_gt, res.poses, ii, jj)
         l_pose = ((dt + dr) * temporal).sum() / temporal.sum()

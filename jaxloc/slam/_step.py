@@ -273,10 +273,11 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
             conf = conf * _robust_weight(cfg, rev.target, coords)
         weight = jnp.repeat(conf[..., None], 2, axis=-1)
         poses = jaxlie.SE3(jnp.stack([T_kf.wxyz_xyz, T_cur.wxyz_xyz]))
-        res = ba.solve_motion_only(
+        problem = ba.make_problem(
             poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
-            free=jnp.array([False, True]), max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL,
+            n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0,
         )  # fmt: skip
+        res = ba.solve(problem, motion_only=True, max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok_r = _ba_ok(res)
         T_cur = _se3_where(ok_r, _unit(_take1(res.poses, 1)), T_cur)
         ok_all = ok_all & ok_r
@@ -350,10 +351,10 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         onehot = (ii[:, None] == jnp.arange(K)[None]).astype(w.dtype) * edge_on[:, None]
         eta_k = jnp.einsum("ek,ehw->khw", onehot, rev.eta) / jnp.maximum(onehot.sum(0), 1.0)[:, None, None]
         eta_k = jnp.where(buf.valid[:, None, None], eta_k, 1.0)
-        res = ba.solve(
-            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k,
-            n_fixed=0, pose_mask=buf.valid, free=free, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL,
-        )  # fmt: skip
+        problem = ba.make_problem(
+            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid, free=free
+        )
+        res = ba.solve(problem, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok = _ba_ok(res)
         T = _se3_where(ok, _unit(res.poses), T)
         inv = jnp.where(ok, res.invdepth, inv)
