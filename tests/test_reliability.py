@@ -232,7 +232,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     0.57 m against 0.76 m; without stall detection 3.45 m). A stall from frame 1 on is
     not covered: the motion model has seen no motion yet, so it cannot carry the pose."""
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import open_for_method, run_method
+    from jaxloc.slam import open_for_method, run_method
 
     clip = shared_data / "kitti_clip"
     stalled = tmp_path / "stalled"
@@ -250,6 +250,14 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     print({k: (v["ate_m"], v["stalled_frames"]) for k, v in m.items()})
     assert m["real"]["stalled_frames"] == 0 and m["stalled"]["stalled_frames"] == 10
     assert m["stalled"]["ate_m"] <= 1.2 * m["real"]["ate_m"]
+    # The real run is the shipped method on real images; refactors must not move it.
+    # tests/fixtures/kitti_clip_mds.tum is `jaxloc run ../shared/data/kitti_clip --config
+    # configs/mds.yaml`; bitwise equal on the machine that wrote it, 1e-4 m allows another
+    # CPU's vector code (a batch-shape change once moved 379 frames by < 1e-4 m).
+    ref = read_tum(ROOT / "tests" / "fixtures" / "kitti_clip_mds.tum")
+    got = read_tum(tmp_path / "real" / "trajectory.tum")
+    np.testing.assert_allclose(got.timestamps, ref.timestamps, atol=1e-9)
+    np.testing.assert_allclose(got.positions, ref.positions, atol=1e-4)
 
 
 # --------------------------------------------------------------------------- failing runs
@@ -291,7 +299,7 @@ def test_a_decode_error_is_the_last_line_and_leaves_no_empty_partial(seq, tmp_pa
 
 def test_the_partial_trajectory_grows_per_frame(seq, tmp_path):
     from jaxloc.slam import load_method_config
-    from jaxloc.slam._run import open_for_method, run_method
+    from jaxloc.slam import open_for_method, run_method
 
     cfg = load_method_config(_config(tmp_path))
     out = tmp_path / "out"
