@@ -56,7 +56,7 @@ def test_grid_parsing_and_errors(tmp_path, capsys):
 
 
 def test_eval_over_local_ray(shared_data, tmp_path):
-    pytest.importorskip("ray", reason="ray not installed (the jaxloc[dist] extra)")
+    pytest.importorskip("ray", reason="ray not installed (the jaxloc[dist] extra; part of jaxloc[test])")
     out = tmp_path / "ray"
     kitti = shared_data / "kitti_clip"
     code = main(["eval", str(kitti), "--configs", "orb-vo", "--max-frames", "12", "--ray", "local", "--out", str(out), "--no-progress", "--no-plots"])
