@@ -196,3 +196,27 @@ def test_frontend_choices_are_checked():
     for key, bad in (("motion_filter", "sometimes"), ("prediction_init", "never"), ("track_rounds", 0)):
         with pytest.raises(ValueError, match=key):
             FrontendConfig(**{key: bad})
+
+
+def test_previous_keyframe_init_starts_ba_at_zero_motion(world, oracle_run):
+    """`frontend.keyframe_init: previous_keyframe` (DROID-SLAM's rule, the paper's
+    baseline) starts a keyframe's BA at the last keyframe's pose: with a single update
+    and LM step the window cannot close a whole keyframe step and the keyframes lag the
+    ground truth; started from the tracked pose they do not."""
+    import dataclasses
+
+    _, poses, frames, _ = world
+    gt = np.asarray(jnp.stack([T.translation() for T in poses]))
+    err = {}
+    for init in ("tracked", "previous_keyframe"):
+        fe = dataclasses.replace(CFG.frontend, keyframe_init=init, update_iters=1, ba_steps=1)
+        cfg = dataclasses.replace(CFG, frontend=fe)
+        _, o = _run(slam.make_pipeline(cfg, _rig()), frames, cfg)
+        kf = np.flatnonzero(o["is_keyframe"])[1:]
+        est = np.asarray(jaxlie.SE3(jnp.asarray(o["T_world_cam"])).translation())
+        err[init] = float(np.linalg.norm(est[kf] - gt[kf], axis=1).mean())
+    step = float(np.linalg.norm(np.diff(gt, axis=0), axis=1).mean())
+    print(err, "mean step", step)
+    assert err["previous_keyframe"] > 5 * err["tracked"]
+    with pytest.raises(ValueError, match="keyframe_init"):
+        FrontendConfig(keyframe_init="droid")

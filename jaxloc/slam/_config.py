@@ -66,6 +66,12 @@ class FrontendConfig:
     pose) or "turns" (only GRP predictions; elsewhere the frame's tracked pose, which in
     jaxloc is already a motion-only BA measurement started from constant velocity).
 
+    `keyframe_init`: where a new keyframe's BA starts when no route prediction is used —
+    "tracked" (the frame's tracked pose, a motion-only BA measurement, and its stereo
+    depth) or "previous_keyframe" (DROID-SLAM's rule: the last keyframe's pose and its
+    mean inverse depth, i.e. zero motion; the baseline the paper's GRP was designed
+    against, ``configs/paper/``).
+
     `robust_px`: Cauchy scale (1/8 px) of an iteratively reweighted BA: each target's
     confidence is multiplied by ``1 / (1 + (r / robust_px)²)``, r its distance from the
     coordinates the current poses induce (tracking: from the second round on; the
@@ -107,6 +113,7 @@ class FrontendConfig:
     motion_filter: str = "tracked"
     flow_ref_width: float = 0.0
     prediction_init: str = "always"
+    keyframe_init: str = "tracked"
     robust_px: float = 0.0
     cull_threshold: float = 2.4
     fixed_eta: float = 1e-3
@@ -121,6 +128,8 @@ class FrontendConfig:
     def __post_init__(self):
         if self.prediction_init not in ("always", "turns"):
             raise ValueError(f"prediction_init must be always or turns, got {self.prediction_init!r}")
+        if self.keyframe_init not in ("tracked", "previous_keyframe"):
+            raise ValueError(f"keyframe_init must be tracked or previous_keyframe, got {self.keyframe_init!r}")
         if self.motion_filter not in ("identity", "tracked", "induced"):
             raise ValueError(f"motion_filter must be identity, tracked or induced, got {self.motion_filter!r}")
         if self.buffer_size < 3:

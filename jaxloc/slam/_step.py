@@ -328,8 +328,16 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     use_pred = params.grp.enabled & (state.n_keyframes >= 1)
     if cfg.prediction_init == "turns":  # elsewhere the tracked pose (a measurement) starts BA
         use_pred = use_pred & pred.used_grp
-    T_init = _unit(_se3_where(use_pred, pred.T_world_cam, T_track))
     inv0 = _stereo_invdepth(pipe, params, buf, feats)
+    if cfg.keyframe_init == "previous_keyframe":
+        # DROID-SLAM's rule, the baseline the paper's GRP replaced: a new keyframe starts
+        # at the last keyframe's pose with that keyframe's mean inverse depth (zero
+        # motion); the stereo edge and BA then move it. The first keyframe has none.
+        last = jnp.maximum(buf.count - 1, 0)
+        have = buf.count >= 1
+        T_track = _se3_where(have, _take1(buf.T_world_cam, last), T_track)
+        inv0 = jnp.where(have, jnp.full_like(inv0, buf.invdepth[last].mean()), inv0)
+    T_init = _unit(_se3_where(use_pred, pred.T_world_cam, T_track))
     buf, slot = buffer_insert(buf, T_init, inv0, feats, frame.t, index)
 
     ii, jj, st = pipe.ii, pipe.jj, pipe.is_stereo

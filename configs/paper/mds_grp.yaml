@@ -1,0 +1,32 @@
+# The paper's setup of configs/mds_grp.yaml: a new keyframe starts where DROID-SLAM starts it
+# (the previous keyframe's pose and mean inverse depth), and with the GRP on, every
+# keyframe starts from the anticipated pose (the route at turns, constant velocity
+# elsewhere), which is what the paper's GRP replaced DROID's initialisation with.
+# MDS+GRP: the next keyframe's BA initialisation is anticipated along the global
+# reference path at turns (Menger curvature > 0.05), constant velocity otherwise.
+name: MDS+GRP
+source: learned
+height: 96
+width: 320
+chunk: 32
+frontend:
+  buffer_size: 8
+  edge_radius: 2
+  update_iters: 3
+  ba_steps: 2
+  track_iters: 3
+  track_ba_steps: 3
+  track_rounds: 2
+  cull_threshold: 2.4
+  flow_ref_width: 640
+  prediction_init: always
+  keyframe_init: previous_keyframe
+grp:
+  enabled: true
+  conservative: false
+  curvature_threshold: 0.05
+  curvature_baseline_m: 8.0  # curvature over >= 8 m of keyframes (see GrpConfig); 0 = the last three
+  max_route_jump_m: 2.0  # a GRP pose this far (m) beyond the speed model's distance is a wrong match
+heuristics:
+  enabled: false
+  fixed_threshold: 2.4
