@@ -95,7 +95,7 @@ def test_tables_show_medians_and_ranges():
 
 
 def test_readme_real_image_medians_come_from_the_committed_runs():
-    """The README's medians-of-5 table on kitti_clip is table_one of the committed rows."""
+    """The medians-of-5 tables on kitti_clip (README, docs/results.md) are table_one of the committed rows."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -104,7 +104,7 @@ def test_readme_real_image_medians_come_from_the_committed_runs():
     rows = read_results_csv(root / "docs" / "results" / "kitti_clip_repeats5.csv")
     assert sorted({r["repeat"] for r in rows}) == [0, 1, 2, 3, 4] and len(rows) == 60
     t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
-    readme = (root / "README.md").read_text()
+    readme = (root / "README.md").read_text() + (root / "docs" / "results.md").read_text()
     for method, label in (("ORB-VO", "ORB-VO"), ("MDS (classical)", "MDS, classical, 192×640")):
         clear, heavy, night = t1[method][:3]
         assert f"| {clear} | {heavy} | {night.replace('(1/5 lost)', '(1 of 5 lost)')} |" in readme, (method, clear, heavy, night)
