@@ -27,6 +27,10 @@ wrap in ``eqx.filter_jit``)::
 - :func:`gauss_newton` — fixed-iteration damped GN as a ``lax.scan`` (DROID's inner BA),
   differentiable, for training.
 
+A :class:`RoutePrior` (``make_problem(..., prior=...)``) adds ground-plane cross-track
+and heading residuals per keyframe against a road polyline (along-track free); they
+add 6×6 blocks to the pose block, so the Schur structure stays.
+
 Building blocks: :func:`make_problem` / :class:`BAProblem`, :func:`residuals`,
 :func:`cost`, :func:`edge_jacobians` (analytic per-pixel blocks), :func:`normal_equations`,
 :func:`schur_solve`; :func:`synthetic_window` for tests and benchmarks.
@@ -47,6 +51,12 @@ from jaxloc.ba._normal import (
     normal_equations as normal_equations,
     pose_solve as pose_solve,
     schur_solve as schur_solve,
+)
+from jaxloc.ba._prior import (
+    RoutePrior as RoutePrior,
+    make_route_prior as make_route_prior,
+    prior_residuals as prior_residuals,
+    robust_weight as robust_weight,
 )
 from jaxloc.ba._problem import DEFAULT_MIN_INVDEPTH as DEFAULT_MIN_INVDEPTH, BAProblem as BAProblem, make_problem as make_problem
 from jaxloc.ba._residuals import (

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from jaxloc.ba._lm import BAResult
+from jaxloc.ba._lm import BAResult, with_prior
 from jaxloc.ba._normal import normal_equations, pose_solve, schur_solve
 from jaxloc.ba._problem import BAProblem
 from jaxloc.ba._residuals import cost_at, edge_jacobians, se3_exp
@@ -58,7 +58,7 @@ def gauss_newton(
         T_cw, rho = carry
         p = problem.recentred(T_cw, rho)
         jac = edge_jacobians(p, zeros_xi, zeros_d)
-        neq = normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), zeros_d.reshape(K, -1))
+        neq = with_prior(normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), zeros_d.reshape(K, -1)), p, zeros_xi)
         lam_p = pose_damping + relative_damping * jnp.diag(neq.H_pp)
         if motion_only:
             dp = pose_solve(neq.pose_part(), lam_p)

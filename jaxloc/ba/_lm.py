@@ -27,6 +27,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree, Scalar
 
 from jaxloc.ba._normal import NormalEquations, PoseNormalEquations, normal_equations, pose_solve, schur_solve
+from jaxloc.ba._prior import add_prior_blocks, prior_residuals
 from jaxloc.ba._problem import BAProblem
 from jaxloc.ba._residuals import edge_jacobians, residuals, retract
 
@@ -73,6 +74,14 @@ def _print_verbose(**kwargs: Any) -> None:
     jax.debug.print(", ".join(f"{name}: {{}}" for name, _ in kwargs.values()), *(v for _, v in kwargs.values()))
 
 
+def with_prior(neq: NormalEquations, problem: BAProblem, xi: Float[Array, "K 6"]) -> NormalEquations:
+    """The normal equations plus the problem's route prior at the increment ξ (if any)."""
+    if problem.prior is None:
+        return neq
+    H_pp, g_p = add_prior_blocks(neq.H_pp, neq.g_p, problem.prior, problem.T_cam_world, xi, problem.free)
+    return eqx.tree_at(lambda n: (n.H_pp, n.g_p), neq, (H_pp, g_p))
+
+
 def variable_scale(
     problem: BAProblem, initial_damping: Float[ArrayLike, ""]
 ) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
@@ -86,8 +95,10 @@ def variable_scale(
     xi0 = jnp.zeros((K, 6), dtype)
     d0 = jnp.zeros((K, H, W), dtype)
     jac = edge_jacobians(problem, xi0, d0)
-    neq = normal_equations(jac, problem.ii, problem.jj, problem.free, problem.eta.reshape(K, -1), d0.reshape(K, -1))
+    neq = with_prior(normal_equations(jac, problem.ii, problem.jj, problem.free, problem.eta.reshape(K, -1), d0.reshape(K, -1)), problem, xi0)
     cost0 = 0.5 * jnp.sum(jac.weight * jac.error**2)
+    if problem.prior is not None:
+        cost0 = cost0 + 0.5 * jnp.sum(prior_residuals(problem.prior, problem.T_cam_world) ** 2)
 
     def scale(diag):
         return jnp.where(diag > 0, jnp.sqrt(initial_damping * jnp.where(diag > 0, diag, 1.0)), 1.0)
@@ -107,12 +118,19 @@ def scaled_residuals(y: PyTree[Array], args: tuple) -> tuple[Array, ...]:
         problem, s_p, s_d = args
         yp, yd = y
         r, r_eta = residuals(problem, yp / s_p, yd / s_d)
-        return r, r_eta
-    problem, s_p = args
-    K = problem.num_keyframes
-    H, W = problem.shape
-    r, _ = residuals(problem, y / s_p, jnp.zeros((K, H, W), s_p.dtype))
-    return (r,)
+        out = (r, r_eta)
+        xi = yp / s_p
+    else:
+        problem, s_p = args
+        K = problem.num_keyframes
+        H, W = problem.shape
+        xi = y / s_p
+        r, _ = residuals(problem, xi, jnp.zeros((K, H, W), s_p.dtype))
+        out = (r,)
+    if problem.prior is not None:  # one more leaf: the route prior's (K, 2)
+        T_cw, _ = retract(problem, xi, jnp.zeros_like(problem.invdepth))
+        out = out + (prior_residuals(problem.prior, T_cw),)
+    return out
 
 
 class _SchurDescentState(eqx.Module):
@@ -146,7 +164,7 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
         else:
             xi, drho = y[0] / self.scale_p, y[1] / self.scale_d
         jac = edge_jacobians(p, xi, drho)
-        neq = normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), drho.reshape(K, -1))
+        neq = with_prior(normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), drho.reshape(K, -1)), p, xi)
         neq = neq.scaled(self.scale_p.reshape(-1), self.scale_d.reshape(K, -1))
         return neq.pose_part() if self.motion_only else neq
 

@@ -11,10 +11,12 @@ as ``T_cam_world`` internally, as DROID-SLAM does, so that the left-multiplied u
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jaxlie
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from jaxloc.ba._prior import RoutePrior
 from jaxloc.geometry import Pinhole
 
 __all__ = ["BAProblem", "make_problem", "DEFAULT_MIN_INVDEPTH"]
@@ -43,6 +45,8 @@ class BAProblem(eqx.Module):
       ``½ η (ρ − ρ₀)²`` anchored at the chart centre.
     - `free`: (K,) True where the pose may move (not gauge-fixed, not an empty slot).
     - `min_invdepth`: lower clamp on inverse depth (1/m).
+    - `prior`: a :class:`jaxloc.ba.RoutePrior` (ground-plane cross-track and heading
+      residuals per keyframe) or None (static: a problem with a prior is another program).
     """
 
     T_cam_world: jaxlie.SE3
@@ -57,6 +61,7 @@ class BAProblem(eqx.Module):
     eta: Float[Array, "K H W"]
     free: Bool[Array, " K"]
     min_invdepth: Float[Array, ""]
+    prior: RoutePrior | None = None
 
     @property
     def num_keyframes(self) -> int:
@@ -96,6 +101,7 @@ def make_problem(
     pose_mask: Bool[ArrayLike, " K"] | None = None,
     free: Bool[ArrayLike, " K"] | None = None,
     min_invdepth: float = DEFAULT_MIN_INVDEPTH,
+    prior: RoutePrior | None = None,
 ) -> BAProblem:
     """Build a :class:`BAProblem` from the public layout.
 
@@ -116,6 +122,7 @@ def make_problem(
     - `free`: (K,) optional extra mask, False = held (e.g. tracking one frame against
       fixed keyframes).
     - `min_invdepth`: lower clamp on inverse depth (1/m).
+    - `prior`: an optional :class:`jaxloc.ba.RoutePrior` on the K poses.
     """
     invdepth = jnp.asarray(invdepth)
     dtype = invdepth.dtype
@@ -164,4 +171,5 @@ def make_problem(
         eta=eta,
         free=keep,
         min_invdepth=min_invdepth_arr,
+        prior=None if prior is None else jax.tree.map(lambda a: jnp.asarray(a, dtype), prior),
     )

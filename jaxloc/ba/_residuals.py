@@ -129,7 +129,8 @@ def residuals(
 
 
 def cost_at(problem: BAProblem, T_cam_world: jaxlie.SE3, invdepth: Float[Array, "K H W"]) -> Float[Array, ""]:
-    """The BA cost ``½ Σ w‖uv_j − target‖² + ½ Σ η (ρ − ρ0)²`` (px²) at given values.
+    """The BA cost ``½ Σ w‖uv_j − target‖² + ½ Σ η (ρ − ρ0)²`` (px²) at given values,
+    plus half the route prior's summed squares when the problem has one.
 
     Poses are ``T_cam_world`` (K,). Equal to half the summed squares of
     :func:`residuals`, without square roots of the weights (differentiable at w = 0).
@@ -139,7 +140,12 @@ def cost_at(problem: BAProblem, T_cam_world: jaxlie.SE3, invdepth: Float[Array, 
     w = problem.weight.reshape(E, -1, 2) * valid[..., None]
     e = uv_j - problem.target.reshape(E, -1, 2)
     d = invdepth - problem.invdepth
-    return 0.5 * (jnp.sum(w * e * e) + jnp.sum(problem.eta * d * d))
+    c = 0.5 * (jnp.sum(w * e * e) + jnp.sum(problem.eta * d * d))
+    if problem.prior is not None:
+        from jaxloc.ba._prior import prior_residuals
+
+        c = c + 0.5 * jnp.sum(prior_residuals(problem.prior, T_cam_world) ** 2)
+    return c
 
 
 def cost(problem: BAProblem, xi: Float[Array, "K 6"], dinvdepth: Float[Array, "K H W"]) -> Float[Array, ""]:

@@ -1,0 +1,117 @@
+"""A pose prior on the ground plane: keyframes held softly to a road polyline.
+
+A route (an OSM/OSRM polyline) knows the road, not where on it the car is: it constrains
+the cross-track position and the heading well and the along-track position not at all.
+:class:`RoutePrior` therefore has two residuals per keyframe, both on the ground plane
+(world x–z, headings from +z toward +x, as :mod:`jaxloc.geometry`):
+
+- cross-track: ``w_lat · n·(c − p)``, the signed distance of the camera centre ``c``
+  from the route's tangent line through ``p`` (unit normal ``n``);
+- heading: ``w_head · wrap(ψ(T) − ψ_route)``, the camera's forward-axis heading against
+  the route tangent's, wrapped to (−π, π].
+
+Along the track there is no residual. The weights are square roots of information
+(1/σ); the caller folds a robust loss in as IRLS weights computed at the chart centre
+(a Cauchy or Huber weight of the residual there), so a wrong route match gets a small
+weight instead of dragging the window. The residuals touch one pose each, so they only
+add 6×6 blocks to the pose block of the Schur-reduced system
+(:func:`add_prior_blocks`).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+from jaxtyping import Array, ArrayLike, Float
+
+__all__ = ["RoutePrior", "make_route_prior", "prior_residuals", "add_prior_blocks", "robust_weight"]
+
+
+class RoutePrior(eqx.Module):
+    """Per-keyframe ground-plane constraints (K keyframes; a zero weight = none).
+
+    **Fields:** `point` (K, 2) a route point (world x, z) on the tangent line the
+    keyframe is held to; `normal` (K, 2) the line's unit normal; `heading` (K,) the
+    route tangent's heading (rad); `w_lateral` (K,) 1/m and `w_heading` (K,) 1/rad, the
+    residuals' weights.
+    """
+
+    point: Float[Array, "K 2"]
+    normal: Float[Array, "K 2"]
+    heading: Float[Array, " K"]
+    w_lateral: Float[Array, " K"]
+    w_heading: Float[Array, " K"]
+
+
+def make_route_prior(
+    point: Float[ArrayLike, "K 2"],
+    tangent: Float[ArrayLike, "K 2"],
+    w_lateral: Float[ArrayLike, " K"],
+    w_heading: Float[ArrayLike, " K"],
+) -> RoutePrior:
+    """A :class:`RoutePrior` from route points and tangents (ground plane, (x, z);
+    tangents need not be unit). Non-finite inputs give a zero weight."""
+    point = jnp.asarray(point)
+    t = jnp.asarray(tangent, point.dtype)
+    norm = jnp.linalg.norm(t, axis=-1)
+    ok = jnp.isfinite(norm) & (norm > 0) & jnp.isfinite(point).all(-1)
+    t = jnp.where(ok[:, None], t / jnp.where(ok, norm, 1.0)[:, None], jnp.array([0.0, 1.0], point.dtype))
+    normal = jnp.stack([t[:, 1], -t[:, 0]], -1)  # the tangent turned by −90° on the ground
+    clean = lambda w: jnp.where(ok & jnp.isfinite(jnp.asarray(w, point.dtype)), jnp.maximum(jnp.asarray(w, point.dtype), 0.0), 0.0)  # noqa: E731
+    return RoutePrior(
+        point=jnp.where(ok[:, None], point, 0.0),
+        normal=normal,
+        heading=jnp.arctan2(t[:, 0], t[:, 1]),
+        w_lateral=clean(w_lateral),
+        w_heading=clean(w_heading),
+    )
+
+
+def _pose_terms(T_cam_world: jaxlie.SE3) -> tuple[Array, Array]:
+    T_wc = T_cam_world.inverse()
+    c = T_wc.translation()[..., jnp.array([0, 2])]
+    fwd = T_wc.rotation() @ jnp.array([0.0, 0.0, 1.0], c.dtype)
+    return c, jnp.arctan2(fwd[..., 0], fwd[..., 2])
+
+
+def _wrap(a: Array) -> Array:
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def prior_residuals(prior: RoutePrior, T_cam_world: jaxlie.SE3) -> Float[Array, "K 2"]:
+    """(K, 2) weighted (cross-track, heading) residuals at poses ``T_cam_world`` (K,)."""
+    c, psi = _pose_terms(T_cam_world)
+    lateral = jnp.sum(prior.normal * (c - prior.point), axis=-1)
+    return jnp.stack([prior.w_lateral * lateral, prior.w_heading * _wrap(psi - prior.heading)], -1)
+
+
+def add_prior_blocks(H_pp: Float[Array, "P P"], g_p: Float[Array, " P"], prior: RoutePrior, T_cam_world: jaxlie.SE3, xi: Float[Array, "K 6"], free) -> tuple[Array, Array]:
+    """``H_pp += JᵀJ`` and ``g_p += Jᵀr`` of the prior at the increment ξ (``exp(ξ)·T``),
+    one 6×6 block per free keyframe (held ones get nothing)."""
+    from jaxloc.ba._residuals import se3_exp
+
+    K = xi.shape[0]
+
+    def one(p, T, x):
+        return prior_residuals(jax.tree.map(lambda a: a[None], p), se3_exp(x[None]) @ jaxlie.SE3(T.wxyz_xyz[None]))[0]
+
+    r = jax.vmap(one)(prior, T_cam_world, xi)  # (K, 2)
+    J = jax.vmap(jax.jacfwd(one, argnums=2))(prior, T_cam_world, xi)  # (K, 2, 6)
+    J = jnp.where(jnp.asarray(free)[:, None, None], J, 0.0)
+    blocks = jnp.einsum("kra,krb->kab", J, J)
+    H = H_pp.reshape(K, 6, K, 6)
+    H = H.at[jnp.arange(K), :, jnp.arange(K), :].add(blocks)
+    return H.reshape(6 * K, 6 * K), g_p + jnp.einsum("kra,kr->ka", J, r).reshape(-1)
+
+
+def robust_weight(r: Float[ArrayLike, "*n"], scale: float, kind: str = "cauchy") -> Array:
+    """IRLS weight of a residual `r` (in units of σ) for a robust loss: ``1/(1+(r/s)²)``
+    (Cauchy) or ``min(1, s/|r|)`` (Huber); `scale` s > 0."""
+    r = jnp.abs(jnp.asarray(r))
+    if kind == "cauchy":
+        return 1.0 / (1.0 + (r / scale) ** 2)
+    if kind == "huber":
+        return jnp.minimum(1.0, scale / jnp.maximum(r, 1e-12))
+    raise ValueError(f"robust loss must be cauchy or huber, got {kind!r}")
