@@ -1,23 +1,10 @@
 # MDS: bounded-memory DROID-style stereo VO (the paper's "Modified DROID-SLAM" baseline).
 # Fixed keyframe threshold (heuristics.fixed_threshold, DROID's 2.4), no route.
+# The code defaults are this method (jaxloc.slam.MethodConfig): learned source, 96x320,
+# chunk 32, an 8-keyframe window with edges to 2 neighbours, 2 tracking rounds,
+# thresholds in 1/8 px of a 640-wide image; the other methods set what differs.
 name: MDS
-source: learned
-height: 96
-width: 320
-chunk: 32
-frontend:
-  buffer_size: 8
-  edge_radius: 2
-  update_iters: 3
-  ba_steps: 2
-  track_iters: 3
-  track_ba_steps: 3
-  track_rounds: 2
-  cull_threshold: 2.4
-  flow_ref_width: 640
-  prediction_init: turns
 grp:
   enabled: false
 heuristics:
   enabled: false
-  fixed_threshold: 2.4

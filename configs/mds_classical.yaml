@@ -4,27 +4,19 @@
 # DIS does not flag its wrong matches (a road match can pass the forward-backward check
 # 14 px off), so BA reweights by the residual (robust_px), tracking runs 4 rounds of one
 # (free) revision each, and the keyframe decision uses the flow the tracked pose induces.
+# Everything else is MDS (the code defaults, see mds.yaml).
 name: MDS (classical)
 source: classical
 # 192x640: on KITTI 0.083 m clear / 0.286 m heavy rain, against 0.429 / 0.890 m at 96x320
 height: 192
 width: 640
-chunk: 32
 frontend:
-  buffer_size: 8
   edge_radius: 1  # DIS matches fail over two keyframes at 10 Hz driving (KITTI: 0.39 m vs 0.47 m)
-  update_iters: 3
-  ba_steps: 2
   track_iters: 1
-  track_ba_steps: 3
   track_rounds: 4
-  cull_threshold: 2.4
-  flow_ref_width: 640
-  prediction_init: turns
   motion_filter: induced
   robust_px: 0.3
 grp:
   enabled: false
 heuristics:
   enabled: false
-  fixed_threshold: 2.4

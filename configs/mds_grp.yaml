@@ -1,27 +1,10 @@
 # MDS+GRP: the next keyframe's BA initialisation is anticipated along the global
 # reference path at turns (Menger curvature > 0.05), constant velocity otherwise.
+# Everything else is MDS (the code defaults, see mds.yaml).
 name: MDS+GRP
-source: learned
-height: 96
-width: 320
-chunk: 32
-frontend:
-  buffer_size: 8
-  edge_radius: 2
-  update_iters: 3
-  ba_steps: 2
-  track_iters: 3
-  track_ba_steps: 3
-  track_rounds: 2
-  cull_threshold: 2.4
-  flow_ref_width: 640
-  prediction_init: turns
 grp:
   enabled: true
-  conservative: false
-  curvature_threshold: 0.05
   curvature_baseline_m: 8.0  # curvature over >= 8 m of keyframes (see GrpConfig); 0 = the last three
   max_route_jump_m: 2.0  # a GRP pose this far (m) beyond the speed model's distance is a wrong match
 heuristics:
   enabled: false
-  fixed_threshold: 2.4

@@ -1,34 +1,14 @@
 # MDS+GRP+H: GRP anticipation plus the keyframe heuristics (confidence-scaled threshold,
 # low-confidence mode, rest, 0.25 s max gap, infeasible-turn replacement).
+# Everything else is MDS (the code defaults, see mds.yaml).
 name: MDS+GRP+H
-source: learned
-height: 96
-width: 320
-chunk: 32
-frontend:
-  buffer_size: 8
-  edge_radius: 2
-  update_iters: 3
-  ba_steps: 2
-  track_iters: 3
-  track_ba_steps: 3
-  track_rounds: 2
-  cull_threshold: 2.4
-  flow_ref_width: 640
-  prediction_init: turns
 grp:
   enabled: true
-  conservative: false
-  curvature_threshold: 0.05
   curvature_baseline_m: 8.0  # curvature over >= 8 m of keyframes (see GrpConfig); 0 = the last three
   max_route_jump_m: 2.0  # a GRP pose this far (m) beyond the speed model's distance is a wrong match
 heuristics:
   enabled: true
-  turn_angle_deg: 40.0
   # calibrated to this network (paper: 0.04 / 0.1 on DROID-SLAM's confidence):
   #   .venv/bin/python train/calibrate_heuristics.py  -> confidence_high = p10 of clear pairs, low = 0.4 x high
   confidence_low: 0.015
   confidence_high: 0.038
-  threshold_low: 1.8
-  threshold_high: 2.4
-  max_gap_s: 0.25

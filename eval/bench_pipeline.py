@@ -67,10 +67,11 @@ def _analytic_sequence(out: pathlib.Path, n: int, h: int, w: int) -> pathlib.Pat
 
 
 def _rss_child(seq: str, source: str, h: int, w: int) -> None:
-    from jaxloc.slam import MethodConfig, run_sequence
+    from jaxloc.slam import FrontendConfig, MethodConfig, run_sequence
     from jaxloc.slam import open_for_method
 
-    cfg = MethodConfig(source=source, height=h, width=w, chunk=32)
+    cfg = MethodConfig(source=source, height=h, width=w, chunk=32,
+                       frontend=FrontendConfig(track_rounds=1, flow_ref_width=0.0, prediction_init="always"))
     seq_ = open_for_method(seq, cfg)
     r = run_sequence(seq_, cfg)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

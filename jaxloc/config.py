@@ -7,6 +7,22 @@ annotations, and the resolved configuration can be written back next to the outp
 A configuration class is any (nested) frozen dataclass whose fields are ``bool``,
 ``int``, ``float``, ``str``, ``Literal[...]``, ``tuple[...]`` of those, ``X | None`` or
 another such dataclass.
+
+Field roles. A field declares what it is to the rest of the package in its
+``dataclasses.field`` metadata (:func:`param_field`, :func:`static_field`,
+:func:`route_field`, :func:`label_field`), and everything that used to list fields by
+hand is derived from that one declaration:
+
+- ``"param"``: a number the scanned step reads as an array. :func:`build_params` puts
+  it into the section's equinox Params module (under the name and unit the field
+  declares), so it can vary within one compiled batch and be swept.
+- ``"static"``: sets a shape or the host path (buffer sizes, the source, the
+  resolution): configs that differ in one run as different programs.
+- ``"route"``: route preparation, run once on the host before the scan.
+- ``"label"``: names the run and changes nothing that is computed.
+
+A dataclass-valued field without a role is a section: :func:`role_fields` descends into
+it and names its fields ``section.field``.
 """
 
 from __future__ import annotations
@@ -15,14 +31,18 @@ import dataclasses
 import os
 import types
 import typing
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any, TypeVar
 
 import yaml
 
 from jaxloc.errors import JaxlocError
 
-__all__ = ["load_config", "config_from_dict", "config_to_dict", "with_overrides", "dump_config", "parse_override"]
+__all__ = [
+    "load_config", "config_from_dict", "config_to_dict", "with_overrides", "dump_config", "parse_override",
+    "ROLES", "param_field", "static_field", "route_field", "label_field", "field_role", "role_fields",
+    "role_items", "build_params",
+]  # fmt: skip
 
 C = TypeVar("C")
 
@@ -168,3 +188,81 @@ def dump_config(cfg: Any, path: str | os.PathLike) -> None:
     from jaxloc.io import atomic_write_text
 
     atomic_write_text(path, yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+
+
+ROLES = ("param", "static", "route", "label")
+
+
+def param_field(default: Any, *, name: str | None = None, convert: Callable[[Any], Any] | None = None) -> Any:
+    """A scanned number: :func:`build_params` stores ``convert(value)`` (default: the
+    value) in the Params module field `name` (default: this field's name), e.g.
+    ``param_field(1.0, name="heading_tol_rad", convert=math.radians)``."""
+    return dataclasses.field(default=default, metadata={"role": "param", "param_name": name, "convert": convert})
+
+
+def static_field(default: Any = dataclasses.MISSING, *, default_factory: Any = dataclasses.MISSING) -> Any:
+    """A shape-setting or host-side field: a different value is a different program."""
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={"role": "static"})
+
+
+def route_field(default: Any) -> Any:
+    """A route-preparation field (host side, before the scan)."""
+    return dataclasses.field(default=default, metadata={"role": "route"})
+
+
+def label_field(default: Any) -> Any:
+    """A field that names the run and changes nothing computed."""
+    return dataclasses.field(default=default, metadata={"role": "label"})
+
+
+def field_role(f: dataclasses.Field) -> str | None:
+    """The role a field declares (one of :data:`ROLES`), or None (a section, or undeclared)."""
+    return f.metadata.get("role")
+
+
+def role_fields(cls: type, role: str | None = None, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field, Any]]:
+    """``(dotted key, field, type)`` of every field of the config class `cls` with `role`
+    (None: every field that declares one), descending into sections (dataclass-valued
+    fields without a role). An undeclared non-section field is an error."""
+    if role is not None and role not in ROLES:
+        raise ValueError(f"unknown field role {role!r}; known: {list(ROLES)}")
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key, tp, r = prefix + f.name, hints[f.name], field_role(f)
+        if r is None:
+            if not (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
+                raise TypeError(f"config field {cls.__name__}.{f.name} declares no role (one of {list(ROLES)})")
+            yield from role_fields(tp, role, key + ".")
+        elif role is None or r == role:
+            yield key, f, tp
+
+
+def role_items(cfg: Any, role: str) -> tuple[tuple[str, Any], ...]:
+    """``(dotted key, value)`` of every field of the config `cfg` with `role`, in field
+    order (hashable when the values are: configs are frozen dataclasses)."""
+    out = []
+    for key, _, _ in role_fields(type(cfg), role):
+        v = cfg
+        for part in key.split("."):
+            v = getattr(v, part)
+        out.append((key, v))
+    return tuple(out)
+
+
+def build_params(cfg: Any, params_cls: type[C], dtype: Any = None) -> C:
+    """The Params module of one config section: ``params_cls(**{name: array})`` over the
+    section's own ``"param"`` fields (not its subsections'), each converted as it
+    declares; ``bool`` fields become bool arrays, the others `dtype` (default float32)."""
+    import jax.numpy as jnp
+
+    dtype = jnp.float32 if dtype is None else dtype
+    hints = typing.get_type_hints(type(cfg))
+    kwargs = {}
+    for f in dataclasses.fields(cfg):
+        if field_role(f) != "param":
+            continue
+        v = getattr(cfg, f.name)
+        if f.metadata["convert"] is not None:
+            v = f.metadata["convert"](v)
+        kwargs[f.metadata["param_name"] or f.name] = jnp.asarray(v) if hints[f.name] is bool else jnp.asarray(v, dtype)
+    return params_cls(**kwargs)

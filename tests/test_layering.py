@@ -11,14 +11,15 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # lower number = lower layer; a package may import only from strictly lower layers
 LAYERS = {
     "errors": 0,
-    "io": 1, "geometry": 1, "viz": 1, "classical": 1,
-    "config": 2, "data": 2, "grp": 2, "ba": 2, "image": 2, "heuristics": 2,
-    "metrics": 3, "osm": 3,
-    "outputs": 4, "synth": 4,
-    "net": 5, "baselines": 5,
-    "slam": 6,
-    "evaluate": 7,
-    "cli": 8, "__main__": 9, "__init__": 9,
+    "io": 1,
+    "config": 2, "geometry": 2, "viz": 2, "classical": 2,
+    "data": 3, "grp": 3, "ba": 3, "image": 3, "heuristics": 3,
+    "metrics": 4, "osm": 4,
+    "outputs": 5, "synth": 5,
+    "net": 6, "baselines": 6,
+    "slam": 7,
+    "evaluate": 8,
+    "cli": 9, "__main__": 10, "__init__": 10,
 }  # fmt: skip
 
 

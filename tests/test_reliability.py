@@ -31,7 +31,8 @@ from jaxloc.slam import write_depth
 from slam_scene import drive, scene_invdepth, textures
 
 H, W, N, FPS = 64, 192, 40, 16.0
-FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3}
+# the thresholds in 1/8 px of the working image, one tracking round, GRP start always
+FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3, "flow_ref_width": 0.0, "track_rounds": 1, "prediction_init": "always"}
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 

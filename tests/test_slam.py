@@ -26,7 +26,8 @@ CFG = MethodConfig(
     height=H,
     width=W,
     chunk=CHUNK,
-    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3),
+    # thresholds in 1/8 px of the working image, one tracking round, GRP start always
+    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1, prediction_init="always"),
     heuristics=HeuristicsConfig(enabled=False, fixed_threshold=0.6),
 )
 

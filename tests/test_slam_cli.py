@@ -28,7 +28,8 @@ from slam_scene import drive, scene_invdepth, textures
 H, W, N, FPS = 64, 192, 60, 16.0
 ORIGIN = (51.7520, -1.2577)
 
-FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3}
+# the thresholds in 1/8 px of the working image, one tracking round, GRP start always
+FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3, "flow_ref_width": 0.0, "track_rounds": 1, "prediction_init": "always"}
 
 
 def _config(tmp: pathlib.Path, name: str, grp: bool, threshold: float = 0.6, **extra) -> pathlib.Path:

@@ -40,11 +40,11 @@ from jaxloc.evaluate._suite import (
     load_suite as load_suite,
 )
 from jaxloc.evaluate._sweep import (
-    SWEEP_KEYS as SWEEP_KEYS,
     GridPoint as GridPoint,
     grid_configs as grid_configs,
     parse_grid as parse_grid,
     run_sweep as run_sweep,
+    sweep_keys as sweep_keys,
     write_sweep_outputs as write_sweep_outputs,
 )
 from jaxloc.evaluate._tables import (
@@ -53,3 +53,11 @@ from jaxloc.evaluate._tables import (
     table_two as table_two,
     tables_markdown as tables_markdown,
 )
+
+
+def __getattr__(name: str):
+    # SWEEP_KEYS is derived from the method config's field roles: computing it imports
+    # jaxloc.slam (and JAX), which importing jaxloc.evaluate does not.
+    if name == "SWEEP_KEYS":
+        return sweep_keys()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

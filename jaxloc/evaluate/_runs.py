@@ -17,7 +17,7 @@ import re
 import warnings
 from collections.abc import Callable, Sequence
 
-from jaxloc.config import with_overrides
+from jaxloc.config import role_items, with_overrides
 from jaxloc.errors import JaxlocError
 
 __all__ = [
@@ -137,12 +137,11 @@ def _label_flags(specs: list[MethodSpec]) -> list[MethodSpec]:
 
 
 def _group_key(cfg) -> tuple:
+    """Configs that run as one batch on one loaded route: equal static fields and equal
+    ``"route"`` fields (route preparation)."""
     from jaxloc.slam import static_key
 
-    g = cfg.grp
-    route_prep = (g.spacing_m, g.smooth_window_m, g.max_points, g.direction_distance_m, g.max_start_distance_m,
-                  g.swap_check_km, g.polyline_precision)  # fmt: skip
-    return static_key(cfg) + route_prep
+    return static_key(cfg) + role_items(cfg, "route")
 
 
 def unique_names(paths: Sequence[str]) -> list[str]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import itertools
 import json
@@ -28,21 +29,36 @@ from jaxloc.config import dump_config, with_overrides
 from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_text
 
-__all__ = ["SWEEP_KEYS", "GridPoint", "SweepTask", "parse_grid", "grid_configs", "sweep_task", "run_sweep", "write_sweep_outputs"]
+__all__ = ["SWEEP_KEYS", "sweep_keys", "GridPoint", "SweepTask", "parse_grid", "grid_configs", "sweep_task", "run_sweep", "write_sweep_outputs"]
 
-# Parameters a sweep may vary: the scanned (array) numbers of the heuristics and the
-# GRP. Shape-setting or host-side keys (frontend sizes, route preparation) would need a
-# compile per value and are not sweepable here.
-SWEEP_KEYS: tuple[str, ...] = (
-    "heuristics.confidence_low", "heuristics.confidence_high", "heuristics.threshold_low",
-    "heuristics.threshold_high", "heuristics.fixed_threshold", "heuristics.minimised_threshold",
-    "heuristics.turn_angle_deg", "heuristics.rest_speed", "heuristics.max_gap_s",
-    "heuristics.low_confidence_max_gap_s", "heuristics.rest_max_gap_s",
-    "grp.curvature_threshold", "grp.cgrp_factor", "grp.heading_tol_deg", "grp.heading_tol_wide_deg",
-    "grp.match_refine_m", "grp.max_accel", "grp.max_speed",
-)  # fmt: skip
-_ALIASES = {k.split(".")[1]: k for k in SWEEP_KEYS}
-_ALIASES.update({"infeasible_angle_deg": "heuristics.turn_angle_deg", "turn_angle": "heuristics.turn_angle_deg"})
+_EXTRA_ALIASES = {"infeasible_angle_deg": "heuristics.turn_angle_deg", "turn_angle": "heuristics.turn_angle_deg"}
+
+
+@functools.cache
+def sweep_keys() -> tuple[str, ...]:
+    """The keys a sweep may vary: every numeric ``"param"`` field of the method config
+    (frontend, GRP and heuristics numbers the scanned step reads as arrays, so one
+    compiled batch runs them all). Static and route fields would need a compile or a
+    route per value; the bool switches are not numbers. Derived from the field roles
+    (:mod:`jaxloc.config`); importing :mod:`jaxloc.slam` is deferred to the first call."""
+    from jaxloc.config import role_fields
+    from jaxloc.slam import MethodConfig
+
+    return tuple(k for k, _, tp in role_fields(MethodConfig, "param") if tp is float)
+
+
+@functools.cache
+def _aliases() -> dict[str, str]:
+    last: dict[str, list[str]] = {}
+    for k in sweep_keys():
+        last.setdefault(k.rsplit(".", 1)[1], []).append(k)
+    return {name: ks[0] for name, ks in last.items() if len(ks) == 1} | _EXTRA_ALIASES
+
+
+def __getattr__(name: str):
+    if name == "SWEEP_KEYS":
+        return sweep_keys()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,8 +83,9 @@ class SweepTask:
 def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[float]]]:
     """``["heuristics.confidence_low=0.02,0.04", "cgrp_factor=0.3,0.5"]`` → keys and values.
 
-    Keys are full dotted names from :data:`SWEEP_KEYS` or their last part (e.g.
-    ``cgrp_factor``); values are comma-separated numbers.
+    Keys are full dotted names from :func:`sweep_keys` (also ``SWEEP_KEYS``) or their
+    last part where that is unique (e.g. ``cgrp_factor``); values are comma-separated
+    numbers.
     """
     if not specs:
         raise JaxlocError("--grid", "no grid given (KEY=V1,V2,...)")
@@ -78,9 +95,9 @@ def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[float]]]:
             raise JaxlocError("--grid", f"{spec!r} is not of the form KEY=V1,V2,...")
         key, raw = spec.split("=", 1)
         key = key.strip()
-        full = key if key in SWEEP_KEYS else _ALIASES.get(key)
+        full = key if key in sweep_keys() else _aliases().get(key)
         if full is None:
-            raise JaxlocError("--grid", f"unknown grid key {key!r}; sweepable: {list(SWEEP_KEYS)}")
+            raise JaxlocError("--grid", f"unknown grid key {key!r}; sweepable: {list(sweep_keys())}")
         try:
             values = [float(v) for v in raw.split(",") if v.strip()]
         except ValueError:

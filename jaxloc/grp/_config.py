@@ -16,6 +16,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from jaxloc.config import build_params, param_field, route_field
+
 __all__ = ["GrpConfig", "GrpParams"]
 
 
@@ -71,7 +73,7 @@ class GrpParams(eqx.Module):
 class GrpConfig:
     """The ``grp:`` config section.
 
-    Route preparation (host side, metres):
+    Route preparation (host side, metres; role ``"route"``, see :mod:`jaxloc.config`):
 
     - `spacing_m`: densified point spacing, at most this (m). The GRP matches to this resolution.
     - `smooth_window_m`: moving-average window length along the route (m); 0 disables.
@@ -85,32 +87,33 @@ class GrpConfig:
       start near the vehicle is reported as swapped.
     - `polyline_precision`: OSRM encoded polyline precision (5 or 6); 0 = detect.
 
-    Anticipation (scanned; see :class:`GrpParams`): `enabled`, `conservative`,
-    `keep_lateral_offset`, `heading_tol_deg` (1°), `heading_tol_wide_deg`, `match_refine_m` (m),
-    `curvature_threshold` (0.05 1/m), `cgrp_factor` (0.5), `max_accel` (m/s²),
-    `max_speed` (m/s), `min_dt` (s).
+    Anticipation (scanned, role ``"param"``; documented at :class:`GrpParams`):
+    `enabled`, `conservative`, `keep_lateral_offset`, `heading_tol_deg` (1°; radians in
+    the Params), `heading_tol_wide_deg`, `match_refine_m` (m), `curvature_threshold`
+    (0.05 1/m), `curvature_baseline_m` (m), `max_route_jump_m` (m), `cgrp_factor` (0.5),
+    `max_accel` (m/s²), `max_speed` (m/s), `min_dt` (s).
     """
 
-    enabled: bool = True
-    conservative: bool = False
-    keep_lateral_offset: bool = True
-    spacing_m: float = 0.5
-    smooth_window_m: float = 6.0
-    max_points: int = 0
-    direction_distance_m: float = 10.0
-    max_start_distance_m: float = 50.0
-    swap_check_km: float = 1000.0
-    polyline_precision: int = 0
-    heading_tol_deg: float = 1.0
-    heading_tol_wide_deg: float = 10.0
-    match_refine_m: float = 5.0
-    curvature_threshold: float = 0.05
-    curvature_baseline_m: float = 0.0
-    max_route_jump_m: float = float("inf")
-    cgrp_factor: float = 0.5
-    max_accel: float = 4.0
-    max_speed: float = 40.0
-    min_dt: float = 1e-3
+    enabled: bool = param_field(True)
+    conservative: bool = param_field(False)
+    keep_lateral_offset: bool = param_field(True)
+    spacing_m: float = route_field(0.5)
+    smooth_window_m: float = route_field(6.0)
+    max_points: int = route_field(0)
+    direction_distance_m: float = route_field(10.0)
+    max_start_distance_m: float = route_field(50.0)
+    swap_check_km: float = route_field(1000.0)
+    polyline_precision: int = route_field(0)
+    heading_tol_deg: float = param_field(1.0, name="heading_tol_rad", convert=math.radians)
+    heading_tol_wide_deg: float = param_field(10.0, name="heading_tol_wide_rad", convert=math.radians)
+    match_refine_m: float = param_field(5.0)
+    curvature_threshold: float = param_field(0.05)
+    curvature_baseline_m: float = param_field(0.0)
+    max_route_jump_m: float = param_field(float("inf"))
+    cgrp_factor: float = param_field(0.5)
+    max_accel: float = param_field(4.0)
+    max_speed: float = param_field(40.0)
+    min_dt: float = param_field(1e-3)
 
     def __post_init__(self):
         if not 0.0 < self.spacing_m <= 5.0:
@@ -133,19 +136,4 @@ class GrpConfig:
 
     def to_params(self, dtype=jnp.float32) -> GrpParams:
         """The scanned part as arrays (degrees converted to radians)."""
-        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-        return GrpParams(
-            enabled=jnp.asarray(self.enabled),
-            conservative=jnp.asarray(self.conservative),
-            keep_lateral_offset=jnp.asarray(self.keep_lateral_offset),
-            heading_tol_rad=f(math.radians(self.heading_tol_deg)),
-            heading_tol_wide_rad=f(math.radians(self.heading_tol_wide_deg)),
-            match_refine_m=f(self.match_refine_m),
-            curvature_threshold=f(self.curvature_threshold),
-            curvature_baseline_m=f(self.curvature_baseline_m),
-            max_route_jump_m=f(self.max_route_jump_m),
-            cgrp_factor=f(self.cgrp_factor),
-            max_accel=f(self.max_accel),
-            max_speed=f(self.max_speed),
-            min_dt=f(self.min_dt),
-        )
+        return build_params(self, GrpParams, dtype)

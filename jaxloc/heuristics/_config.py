@@ -9,6 +9,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from jaxloc.config import build_params, param_field
+
 __all__ = ["HeuristicsConfig", "HeuristicsParams"]
 
 
@@ -42,7 +44,7 @@ class HeuristicsParams(eqx.Module):
 
 @dataclasses.dataclass(frozen=True)
 class HeuristicsConfig:
-    """The ``heuristics:`` config section.
+    """The ``heuristics:`` config section (every field is scanned: role ``"param"``).
 
     - (a) `turn_angle_deg`: a new keyframe whose heading differs from the previous
       keyframe's by more than this (deg) is infeasible for a car: it is replaced by the
@@ -58,23 +60,23 @@ class HeuristicsConfig:
     - (e) a keyframe is forced when `max_gap_s` (s) have passed since the last.
     """
 
-    enabled: bool = True
-    use_confidence_threshold: bool = True
-    use_low_confidence_mode: bool = True
-    use_rest: bool = True
-    use_max_gap: bool = True
-    use_turn_check: bool = True
-    fixed_threshold: float = 2.4
-    turn_angle_deg: float = 40.0
-    confidence_low: float = 0.04
-    confidence_high: float = 0.1
-    threshold_low: float = 1.8
-    threshold_high: float = 2.4
-    minimised_threshold: float = 8.0
-    rest_speed: float = 0.3
-    max_gap_s: float = 0.25
-    low_confidence_max_gap_s: float = 1.0
-    rest_max_gap_s: float = 1.0
+    enabled: bool = param_field(True)
+    use_confidence_threshold: bool = param_field(True)
+    use_low_confidence_mode: bool = param_field(True)
+    use_rest: bool = param_field(True)
+    use_max_gap: bool = param_field(True)
+    use_turn_check: bool = param_field(True)
+    fixed_threshold: float = param_field(2.4)
+    turn_angle_deg: float = param_field(40.0, name="turn_angle_rad", convert=math.radians)
+    confidence_low: float = param_field(0.04)
+    confidence_high: float = param_field(0.1)
+    threshold_low: float = param_field(1.8)
+    threshold_high: float = param_field(2.4)
+    minimised_threshold: float = param_field(8.0)
+    rest_speed: float = param_field(0.3)
+    max_gap_s: float = param_field(0.25)
+    low_confidence_max_gap_s: float = param_field(1.0)
+    rest_max_gap_s: float = param_field(1.0)
 
     def __post_init__(self):
         if not self.confidence_low < self.confidence_high:
@@ -88,24 +90,5 @@ class HeuristicsConfig:
             raise ValueError(f"rest_speed must be >= 0, got {self.rest_speed}")
 
     def to_params(self, dtype=jnp.float32) -> HeuristicsParams:
-        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-        b = jnp.asarray
-        return HeuristicsParams(
-            enabled=b(self.enabled),
-            use_confidence_threshold=b(self.use_confidence_threshold),
-            use_low_confidence_mode=b(self.use_low_confidence_mode),
-            use_rest=b(self.use_rest),
-            use_max_gap=b(self.use_max_gap),
-            use_turn_check=b(self.use_turn_check),
-            fixed_threshold=f(self.fixed_threshold),
-            turn_angle_rad=f(math.radians(self.turn_angle_deg)),
-            confidence_low=f(self.confidence_low),
-            confidence_high=f(self.confidence_high),
-            threshold_low=f(self.threshold_low),
-            threshold_high=f(self.threshold_high),
-            minimised_threshold=f(self.minimised_threshold),
-            rest_speed=f(self.rest_speed),
-            max_gap_s=f(self.max_gap_s),
-            low_confidence_max_gap_s=f(self.low_confidence_max_gap_s),
-            rest_max_gap_s=f(self.rest_max_gap_s),
-        )
+        """Every field as an array (the turn angle in radians)."""
+        return build_params(self, HeuristicsParams, dtype)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxloc.classical import ClassicalConfig
-from jaxloc.config import load_config
+from jaxloc.config import build_params, label_field, load_config, param_field, static_field
 from jaxloc.grp import GrpConfig, GrpParams
 from jaxloc.heuristics import HeuristicsConfig, HeuristicsParams
 
@@ -24,10 +24,10 @@ __all__ = ["FrontendConfig", "FrontendParams", "MethodConfig", "MethodParams", "
 
 
 class FrontendParams(eqx.Module):
-    """Array-valued frontend numbers (vmappable)."""
+    """Array-valued frontend numbers (vmappable): the ``"param"`` fields of
+    :class:`FrontendConfig`, documented there."""
 
     cull_threshold: Float[Array, ""]
-    fixed_eta: Float[Array, ""]
     initial_invdepth: Float[Array, ""]
     min_image_std: Float[Array, ""]
     max_track_jump_m: Float[Array, ""]
@@ -39,9 +39,11 @@ class FrontendParams(eqx.Module):
 
 @dataclasses.dataclass(frozen=True)
 class FrontendConfig:
-    """The DROID-style frontend (the ``frontend:`` section).
+    """The DROID-style frontend (the ``frontend:`` section). The defaults are the
+    shipped methods' (``configs/mds.yaml``).
 
-    Shape-setting (static): `buffer_size` K keyframes kept (the oldest leaves when full:
+    Shape-setting or host-side (role ``"static"``: a different value is a different
+    program): `buffer_size` K keyframes kept (the oldest leaves when full:
     bounded memory, no global BA), `edge_radius` r (edges between buffer neighbours with
     ``1 <= |i - j| <= r``, both directions, plus one stereo edge per keyframe),
     `update_iters` (update-operator iterations per new keyframe, each followed by
@@ -70,12 +72,12 @@ class FrontendConfig:
     confidence is multiplied by ``1 / (1 + (r / robust_px)²)``, r its distance from the
     coordinates the current poses induce (tracking: from the second round on; the
     window: at every iteration); 0 = off (the learned source's confidence already
-    down-weights its outliers).
+    down-weights its outliers). `fixed_eta`: depth damping of the sources without a
+    learned damping head (oracle, classical), a constant of the source.
 
-    Numbers (arrays in :class:`FrontendParams`): `cull_threshold` — DROID's rule: after a
-    new keyframe, the one before it is removed when its mean induced flow (1/8 px) to its
-    predecessor is below this; `fixed_eta` — depth damping of the sources without a learned
-    damping head (oracle, classical);
+    Numbers (role ``"param"``, arrays in :class:`FrontendParams`): `cull_threshold` —
+    DROID's rule: after a new keyframe, the one before it is removed when its mean
+    induced flow (1/8 px) to its predecessor is below this;
     `initial_invdepth` (1/m) of the very first keyframe (the stereo edge fixes it);
     `min_image_std` — a frame whose intensity std is below this (all black / all white /
     frozen) is not tracked: it keeps the prediction and is flagged; `max_track_jump_m` —
@@ -96,27 +98,27 @@ class FrontendConfig:
     (the scene really is static), so the prediction cannot run on for ever.
     """
 
-    buffer_size: int = 8
-    edge_radius: int = 2
-    stereo_edges: bool = True
-    update_iters: int = 3
-    ba_steps: int = 2
-    track_iters: int = 3
-    track_ba_steps: int = 3
-    track_rounds: int = 1
-    motion_filter: str = "tracked"
-    flow_ref_width: float = 0.0
-    prediction_init: str = "always"
-    robust_px: float = 0.0
-    cull_threshold: float = 2.4
-    fixed_eta: float = 1e-3
-    initial_invdepth: float = 0.1
-    min_image_std: float = 0.01
-    max_track_jump_m: float = 2.0
-    min_track_support: float = 0.002
-    stall_max_diff: float = 0.002
-    stall_min_speed: float = 1.0
-    stall_max_s: float = 2.0
+    buffer_size: int = static_field(8)
+    edge_radius: int = static_field(2)
+    stereo_edges: bool = static_field(True)
+    update_iters: int = static_field(3)
+    ba_steps: int = static_field(2)
+    track_iters: int = static_field(3)
+    track_ba_steps: int = static_field(3)
+    track_rounds: int = static_field(2)
+    motion_filter: str = static_field("tracked")
+    flow_ref_width: float = static_field(640.0)
+    prediction_init: str = static_field("turns")
+    robust_px: float = static_field(0.0)
+    fixed_eta: float = static_field(1e-3)
+    cull_threshold: float = param_field(2.4)
+    initial_invdepth: float = param_field(0.1)
+    min_image_std: float = param_field(0.01)
+    max_track_jump_m: float = param_field(2.0)
+    min_track_support: float = param_field(0.002)
+    stall_max_diff: float = param_field(0.002)
+    stall_min_speed: float = param_field(1.0)
+    stall_max_s: float = param_field(2.0)
 
     def __post_init__(self):
         if self.prediction_init not in ("always", "turns"):
@@ -136,12 +138,8 @@ class FrontendConfig:
             raise ValueError("initial_invdepth must be > 0")
 
     def to_params(self, dtype=jnp.float32) -> FrontendParams:
-        f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-        return FrontendParams(
-            f(self.cull_threshold), f(self.fixed_eta), f(self.initial_invdepth), f(self.min_image_std),
-            f(self.max_track_jump_m), f(self.min_track_support), f(self.stall_max_diff), f(self.stall_min_speed),
-            f(self.stall_max_s),
-        )
+        """The ``"param"`` fields as arrays."""
+        return build_params(self, FrontendParams, dtype)
 
 
 class MethodParams(eqx.Module):
@@ -154,7 +152,12 @@ class MethodParams(eqx.Module):
 
 @dataclasses.dataclass(frozen=True)
 class MethodConfig:
-    """A localization method (one YAML file in ``configs/``).
+    """A localization method (one YAML file in ``configs/``). The defaults are the
+    shipped MDS (``configs/mds.yaml``); the method YAMLs set what differs.
+
+    Every field declares its role (:mod:`jaxloc.config`): `name` is a label, the
+    top-level fields and the whole `classical:` section are static, `frontend:`, `grp:`
+    and `heuristics:` are sections whose fields declare their own.
 
     - `name`: the label in tables ("MDS", "MDS+GRP", "MDS+GRP+H", "MDS+CGRP+H").
     - `source`: "learned" (the shipped correspondence network, or `weights`) or
@@ -168,15 +171,15 @@ class MethodConfig:
       CPU, scan on an accelerator). Same pure step, same fixed-size state.
     """
 
-    name: str = "MDS"
-    source: Literal["learned", "classical", "oracle"] = "learned"
-    weights: str = ""
-    height: int = 192
-    width: int = 640
-    chunk: int = 32
-    driver: Literal["auto", "scan", "loop"] = "auto"
+    name: str = label_field("MDS")
+    source: Literal["learned", "classical", "oracle"] = static_field("learned")
+    weights: str = static_field("")
+    height: int = static_field(96)
+    width: int = static_field(320)
+    chunk: int = static_field(32)
+    driver: Literal["auto", "scan", "loop"] = static_field("auto")
     frontend: FrontendConfig = dataclasses.field(default_factory=FrontendConfig)
-    classical: ClassicalConfig = dataclasses.field(default_factory=ClassicalConfig)
+    classical: ClassicalConfig = static_field(default_factory=ClassicalConfig)
     grp: GrpConfig = dataclasses.field(default_factory=lambda: GrpConfig(enabled=False))
     heuristics: HeuristicsConfig = dataclasses.field(default_factory=lambda: HeuristicsConfig(enabled=False))
 

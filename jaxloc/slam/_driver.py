@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
+from jaxloc.config import role_items
 from jaxloc.errors import JaxlocError
 from jaxloc.geometry import StereoRig
 from jaxloc.grp import Route, empty_route
@@ -193,10 +194,12 @@ def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=
 
 
 def static_key(cfg: MethodConfig) -> tuple:
-    """What must be equal for configs to run as one batch (:func:`run_batch`): one
-    sequence opening (resolution), one pipeline (source, weights, frontend) and one
-    chunking."""
-    return (cfg.source, cfg.weights, cfg.height, cfg.width, cfg.chunk, cfg.driver, cfg.frontend)
+    """What must be equal for configs to run as one batch (:func:`run_batch`): every
+    ``"static"`` field of the config (:mod:`jaxloc.config`) — one sequence opening
+    (resolution), one pipeline (source, weights, classical, frontend shapes) and one
+    chunking — as ``(dotted key, value)`` pairs. The ``"param"`` fields go through
+    :class:`MethodParams` and may differ within a batch."""
+    return role_items(cfg, "static")
 
 
 def run_sequence(
