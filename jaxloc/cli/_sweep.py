@@ -14,10 +14,12 @@ from jaxloc.errors import JaxlocError
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "sweep",
-        help="grid sweep over heuristic/GRP parameters : sweep.csv, heatmap.png, best.yaml",
+        help="grid sweep over heuristic/GRP/frontend parameters : sweep.csv, heatmap.png, best.yaml",
         description="Evaluate every grid point of --grid on every sequence, the configs of a batch over one "
-        "reading of the sequence. Sweepable keys: confidence bounds, threshold bounds, fixed_threshold, turn_angle_deg "
-        "(infeasible angle), curvature_threshold, cgrp_factor, ... (see jaxloc.evaluate.SWEEP_KEYS).",
+        "reading of the sequence. Sweepable keys: every number the scanned step reads (the config's param "
+        "fields), e.g. confidence bounds, threshold bounds, fixed_threshold, turn_angle_deg (infeasible angle), "
+        "curvature_threshold, curvature_baseline_m, max_route_jump_m, cgrp_factor, frontend.cull_threshold "
+        "(see jaxloc.evaluate.SWEEP_KEYS).",
     )
     p.add_argument("seq_dirs", metavar="SEQ_DIR", nargs="+")
     p.add_argument("--config", required=True, help="the method to tune, e.g. configs/mds_cgrp_h.yaml")
