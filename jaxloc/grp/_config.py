@@ -87,11 +87,9 @@ class GrpConfig:
       start near the vehicle is reported as swapped.
     - `polyline_precision`: OSRM encoded polyline precision (5 or 6); 0 = detect.
 
-    Anticipation (scanned, role ``"param"``; documented at :class:`GrpParams`):
-    `enabled`, `conservative`, `keep_lateral_offset`, `heading_tol_deg` (1°; radians in
-    the Params), `heading_tol_wide_deg`, `match_refine_m` (m), `curvature_threshold`
-    (0.05 1/m), `curvature_baseline_m` (m), `max_route_jump_m` (m), `cgrp_factor` (0.5),
-    `max_accel` (m/s²), `max_speed` (m/s), `min_dt` (s).
+    Anticipation (scanned, role ``"param"``): every other field, documented at
+    :class:`GrpParams` under the same name (`heading_tol_deg` and `heading_tol_wide_deg`
+    are in degrees here, ``*_rad`` there).
     """
 
     enabled: bool = param_field(True)
