@@ -22,6 +22,15 @@ def shared_data() -> pathlib.Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="module")
+def x64():
+    """64-bit JAX for a whole test module (dense references at 1e-9)."""
+    import jax
+
+    with jax.enable_x64(True):
+        yield
+
+
 @pytest.fixture
 def rng(request) -> np.random.Generator:
     """A NumPy generator seeded from the test's name (printed on failure)."""

@@ -20,12 +20,6 @@ SEED = 11
 
 
 @pytest.fixture(scope="module")
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
 def window(x64):
     return ba.synthetic_window(SEED, K, H, W, stereo=True, noise_px=0.3, dtype=jnp.float64)
 

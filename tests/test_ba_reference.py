@@ -26,12 +26,6 @@ K, H, W = 3, 6, 8
 
 
 @pytest.fixture(scope="module")
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
 def window(x64):
     print(f"seed={SEED}")
     return ba.synthetic_window(SEED, K, H, W, stereo=True, noise_px=0.3, dtype=jnp.float64)

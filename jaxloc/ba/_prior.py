@@ -94,11 +94,11 @@ def add_prior_blocks(H_pp: Float[Array, "P P"], g_p: Float[Array, " P"], prior: 
 
     K = xi.shape[0]
 
-    def one(p, T, x):
-        return prior_residuals(jax.tree.map(lambda a: a[None], p), se3_exp(x[None]) @ jaxlie.SE3(T.wxyz_xyz[None]))[0]
+    def one(p, T, x):  # (residual, residual): jacfwd's aux hands back the value it computed
+        r = prior_residuals(jax.tree.map(lambda a: a[None], p), se3_exp(x[None]) @ jaxlie.SE3(T.wxyz_xyz[None]))[0]
+        return r, r
 
-    r = jax.vmap(one)(prior, T_cam_world, xi)  # (K, 2)
-    J = jax.vmap(jax.jacfwd(one, argnums=2))(prior, T_cam_world, xi)  # (K, 2, 6)
+    J, r = jax.vmap(jax.jacfwd(one, argnums=2, has_aux=True))(prior, T_cam_world, xi)  # (K, 2, 6), (K, 2)
     J = jnp.where(jnp.asarray(free)[:, None, None], J, 0.0)
     blocks = jnp.einsum("kra,krb->kab", J, J)
     H = H_pp.reshape(K, 6, K, 6)

@@ -274,7 +274,7 @@ def run_batch(
     route = route if route is not None else empty_route()
     h8, w8 = cfg.height // 8, cfg.width // 8
     t0 = float(seq.times[0])
-    states: list[State | None] = [None] * b
+    states: list[State] = []
     times: list[np.ndarray] = []
     outs: list[list[dict[str, np.ndarray]]] = [[] for _ in range(b)]
     first_s: list[float | None] = [None] * b
@@ -288,9 +288,9 @@ def run_batch(
         keep = np.asarray(chunk.valid)
         t = chunk.times[keep]
         times.append(t)
+        if not states:  # every member starts from the same state (immutable arrays: shared)
+            states = [init_state(pipe, jax.tree.map(lambda x: x[0], frames))] * b
         for i in range(b):
-            if states[i] is None:
-                states[i] = init_state(pipe, jax.tree.map(lambda x: x[0], frames))
             on_frame = None
             if per_frame:
 
