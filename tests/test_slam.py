@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jaxlie
@@ -178,11 +179,8 @@ def test_prediction_and_tracking_are_bounded_by_the_top_speed(world, oracle_run)
     state, _ = oracle_run
     params = CFG.to_params()
     back = jaxlie.SE3.from_translation(jnp.array([0.0, 0.0, -20.0]))
-    bad = slam.State(
-        buf=state.buf, T_world_cam=state.T_world_cam, T_prev=state.T_world_cam @ back,
-        t_frame=jnp.asarray(float(frames.t[-2])), t_fresh=jnp.asarray(float(frames.t[-2])), history=state.history, heur=state.heur,
-        n_frames=state.n_frames, n_keyframes=state.n_keyframes,
-    )  # fmt: skip
+    t = jnp.asarray(float(frames.t[-2]))
+    bad = eqx.tree_at(lambda s: (s.T_prev, s.t_frame, s.t_fresh), state, (state.T_world_cam @ back, t, t))
     d = slam.decide(pipe, params, grp.empty_route(), bad, jax.tree.map(lambda x: x[-1], frames))
     dt = float(frames.t[-1] - frames.t[-2])
     bound = float(params.grp.max_speed) * dt

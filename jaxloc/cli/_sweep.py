@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     for s in args.seq_dirs:
         if not pathlib.Path(s).exists():
             raise JaxlocError(s, "no such sequence folder")
-        if base.grp.enabled and not any((pathlib.Path(s) / f).is_file() for f in ("route.geojson", "route.gpx", "route.json")):
+        if base.uses_route and not any((pathlib.Path(s) / f).is_file() for f in ("route.geojson", "route.gpx", "route.json")):
             raise JaxlocError(s, f"{base.name} uses the GRP but the sequence has no route file")
     if args.max_frames is not None and args.max_frames < 3:
         raise JaxlocError("--max-frames", f"must be at least 3, got {args.max_frames}")

@@ -193,7 +193,7 @@ def plan_eval(
         if repeats > 1 and len(seq) - (repeats - 1) < 3:
             raise JaxlocError(path, f"{len(seq)} frames: too few for {repeats} repeats (repeat k starts k frames later)")
         for m in methods:
-            if m.kind == "pipeline" and m.cfg.grp.enabled and seq.route_path is None:
+            if m.kind == "pipeline" and m.cfg.uses_route and seq.route_path is None:
                 raise JaxlocError(path, f"{m.label} uses the GRP but the sequence has no route file (route.geojson/.gpx/.json)")
             if m.kind == "pipeline" and m.cfg.source == "oracle" and seq.poses is None:
                 raise JaxlocError(path, f"{m.label}: the oracle source needs ground-truth poses (poses.txt)")
@@ -334,7 +334,7 @@ def _execute(task: EvalTask, progress: Callable[[int], None] | None) -> list[dic
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         seq = open_for_method(task.seq_path, cfgs[0], **opts)
-    grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
+    grp_cfg = next((c for c in cfgs if c.uses_route), None)
     loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else route_for_outputs(seq, cfgs[0])
     route = loaded.route if (loaded is not None and grp_cfg is not None) else None
     results = run_batch(seq, cfgs, route, progress=progress)

@@ -141,7 +141,7 @@ def sweep_task(task: SweepTask) -> list[dict]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         seq = open_for_method(task.seq_path, cfgs[0], **dict(task.open_options))
-    grp_cfg = next((c for c in cfgs if c.grp.enabled), None)
+    grp_cfg = next((c for c in cfgs if c.uses_route), None)
     loaded = resolve_route(seq, grp_cfg) if grp_cfg is not None else None
     results = run_batch(seq, cfgs, loaded.route if loaded is not None else None)
     rows = []

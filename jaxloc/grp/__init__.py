@@ -65,6 +65,17 @@ from jaxloc.grp._motion import (
     history_curvature as history_curvature,
     path_distance as path_distance,
 )
+from jaxloc.grp._online import (
+    RouteAlignment as RouteAlignment,
+    RouteFix as RouteFix,
+    RoutePriorConfig as RoutePriorConfig,
+    RoutePriorParams as RoutePriorParams,
+    aligned_route as aligned_route,
+    alignment_init as alignment_init,
+    alignment_update as alignment_update,
+    confidence_scale as confidence_scale,
+    route_fix as route_fix,
+)
 from jaxloc.grp._projection import LocalProjection as LocalProjection, geodesic_distance_m as geodesic_distance_m
 from jaxloc.grp._readers import decode_polyline as decode_polyline, read_route_latlon as read_route_latlon
 from jaxloc.grp._route import (

@@ -17,7 +17,7 @@ from jaxtyping import Array, Float
 
 from jaxloc.classical import ClassicalConfig
 from jaxloc.config import build_params, label_field, load_config, param_field, static_field
-from jaxloc.grp import GrpConfig, GrpParams
+from jaxloc.grp import GrpConfig, GrpParams, RoutePriorConfig, RoutePriorParams
 from jaxloc.heuristics import HeuristicsConfig, HeuristicsParams
 
 __all__ = ["FrontendConfig", "FrontendParams", "MethodConfig", "MethodParams", "load_method_config"]
@@ -157,6 +157,7 @@ class MethodParams(eqx.Module):
     frontend: FrontendParams
     grp: GrpParams
     heuristics: HeuristicsParams
+    route_prior: RoutePriorParams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,8 +166,9 @@ class MethodConfig:
     shipped MDS (``configs/mds.yaml``); the method YAMLs set what differs.
 
     Every field declares its role (:mod:`jaxloc.config`): `name` is a label, the
-    top-level fields and the whole `classical:` section are static, `frontend:`, `grp:`
-    and `heuristics:` are sections whose fields declare their own.
+    top-level fields and the whole `classical:` section are static, `frontend:`, `grp:`,
+    `heuristics:` and `route_prior:` (:class:`jaxloc.grp.RoutePriorConfig`) are
+    sections whose fields declare their own.
 
     - `name`: the label in tables ("MDS", "MDS+GRP", "MDS+GRP+H", "MDS+CGRP+H").
     - `source`: "learned" (the shipped correspondence network, or `weights`) or
@@ -191,6 +193,7 @@ class MethodConfig:
     classical: ClassicalConfig = static_field(default_factory=ClassicalConfig)
     grp: GrpConfig = dataclasses.field(default_factory=lambda: GrpConfig(enabled=False))
     heuristics: HeuristicsConfig = dataclasses.field(default_factory=lambda: HeuristicsConfig(enabled=False))
+    route_prior: RoutePriorConfig = dataclasses.field(default_factory=RoutePriorConfig)
 
     def __post_init__(self):
         if self.height % 8 or self.width % 8 or self.height < 16 or self.width < 16:
@@ -199,7 +202,14 @@ class MethodConfig:
             raise ValueError(f"chunk must be >= 1, got {self.chunk}")
 
     def to_params(self, dtype=jnp.float32) -> MethodParams:
-        return MethodParams(self.frontend.to_params(dtype), self.grp.to_params(dtype), self.heuristics.to_params(dtype))
+        return MethodParams(
+            self.frontend.to_params(dtype), self.grp.to_params(dtype), self.heuristics.to_params(dtype), self.route_prior.to_params(dtype)
+        )
+
+    @property
+    def uses_route(self) -> bool:
+        """The method reads a route: GRP anticipation or the route prior."""
+        return self.grp.enabled or self.route_prior.enabled
 
 
 def load_method_config(path: str | os.PathLike, overrides=()) -> MethodConfig:

@@ -46,7 +46,7 @@ def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
 def make_pipeline(cfg: MethodConfig, rig: StereoRig, source: CorrespondenceSource | None = None) -> Pipeline:
     """Pipeline for a rig at the working resolution (the step runs at 1/8 of it)."""
     rig_feat = rig.downsampled(8)
-    return Pipeline.make(source if source is not None else make_source(cfg, rig_feat), rig_feat, cfg.frontend)
+    return Pipeline.make(source if source is not None else make_source(cfg, rig_feat), rig_feat, cfg.frontend, cfg.route_prior)
 
 
 @eqx.filter_jit

@@ -47,10 +47,10 @@ def resolve_route(seq, cfg: MethodConfig, route_path=None, fallback: bool = Fals
     """The aligned route for a run, or None (MDS behaviour).
 
     The route is `route_path`, else the sequence folder's route file, when the config
-    enables the GRP. Without any route file a GRP config is an error, or with
-    `fallback` a warning and MDS behaviour.
+    reads one (GRP anticipation or the route prior). Without any route file such a
+    config is an error, or with `fallback` a warning and MDS behaviour.
     """
-    if not cfg.grp.enabled:
+    if not cfg.uses_route:
         return None
     return sequence_route(seq, cfg.grp, route_path, fallback, start_latlon)
 
@@ -65,7 +65,7 @@ def sequence_route(seq, grp_cfg, route_path=None, fallback: bool = False, start_
 
     path = route_path if route_path is not None else seq.route_path
     if path is None:
-        msg = "the config enables the GRP but no route was given (--route) or found (route.geojson/.gpx/.json)"
+        msg = "the config uses a route (GRP or route prior) but none was given (--route) or found (route.geojson/.gpx/.json)"
         if fallback:
             warnings.warn(f"{seq.path}: {msg}; running without it (MDS behaviour)", SequenceWarning, stacklevel=2)
             return None
@@ -228,7 +228,7 @@ def write_outputs(
         "grp_predictions": int(o["used_grp"].sum()),
         "low_confidence_frames": int((o["mode"] == 1).sum()),
         "mean_confidence": float(np.mean(o["confidence"])),
-        "route": loaded_route.geo.source if loaded_route is not None and cfg.grp.enabled else None,
+        "route": loaded_route.geo.source if loaded_route is not None and cfg.uses_route else None,
         "resolved_config": config_to_dict(cfg),
     }
     metrics.update(trajectory_metrics(seq, est))

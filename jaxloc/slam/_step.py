@@ -35,7 +35,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from jaxloc import ba, grp, heuristics
-from jaxloc.geometry import StereoRig, pixel_grid, reproject
+from jaxloc.geometry import StereoRig, ground_heading, ground_xy, pixel_grid, reproject
 from jaxloc.slam._buffer import KeyframeBuffer, buffer_init, buffer_insert, buffer_remove, last_slot, window_edges
 from jaxloc.slam._config import FrontendConfig, MethodParams
 from jaxloc.slam._source import CorrespondenceSource, FrameData
@@ -63,6 +63,7 @@ class State(eqx.Module):
     t_fresh: Float[Array, ""]  # time of the last frame that was not a stalled repeat (s)
     history: grp.KeyframeHistory
     heur: heuristics.HeuristicsState
+    route_align: grp.RouteAlignment  # online route alignment and the prior's gate
     n_frames: Int[Array, ""]
     n_keyframes: Int[Array, ""]
 
@@ -75,6 +76,9 @@ class FrameOutput(eqx.Module):
     `used_grp`: the keyframe's initial pose came from the route; `replaced`: the
     infeasible-turn heuristic replaced it; `culled`: a keyframe was removed;
     `bad_frame`: blank/degenerate input or a stalled repeat, prediction kept;
+    `prior_on`: the route prior constrained the frame's pose (tracking or its keyframe's
+    BA); `on_route`: the route gate's state after the frame; `route_lateral`: the newest
+    keyframe's cross-track residual from the re-aligned route after the lane offset (m);
     `stalled`: the frame repeats the previous one while the car moves; `ba_ok`: BA (or tracking)
     succeeded; `ba_result`: optimistix RESULTS code of the last solve; `n_buffer`:
     keyframes in the buffer; `present`: False on chunk padding.
@@ -93,6 +97,9 @@ class FrameOutput(eqx.Module):
     forced: Bool[Array, ""]
     bad_frame: Bool[Array, ""]
     stalled: Bool[Array, ""]
+    prior_on: Bool[Array, ""]
+    on_route: Bool[Array, ""]
+    route_lateral: Float[Array, ""]
     ba_ok: Bool[Array, ""]
     ba_result: Int[Array, ""]
     ba_cost: Float[Array, ""]
@@ -101,7 +108,8 @@ class FrameOutput(eqx.Module):
 
 
 class Pipeline(eqx.Module):
-    """Static parts of a run: the source, the rig at 1/8 resolution, the edge pattern."""
+    """Static parts of a run: the source, the rig at 1/8 resolution, the edge pattern,
+    the frontend's and the route prior's static settings."""
 
     source: CorrespondenceSource
     rig: StereoRig  # at feature (1/8) resolution
@@ -109,11 +117,15 @@ class Pipeline(eqx.Module):
     jj: Int[Array, " E"]
     is_stereo: Bool[Array, " E"]
     cfg: FrontendConfig = eqx.field(static=True)
+    prior: grp.RoutePriorConfig = eqx.field(static=True, default=grp.RoutePriorConfig())
 
     @staticmethod
-    def make(source: CorrespondenceSource, rig_feat: StereoRig, cfg: FrontendConfig) -> "Pipeline":
+    def make(
+        source: CorrespondenceSource, rig_feat: StereoRig, cfg: FrontendConfig, prior: grp.RoutePriorConfig | None = None
+    ) -> "Pipeline":
         ii, jj, st = window_edges(cfg.buffer_size, cfg.edge_radius, cfg.stereo_edges)
-        return Pipeline(source, rig_feat, jnp.asarray(ii), jnp.asarray(jj), jnp.asarray(st), cfg)
+        prior = grp.RoutePriorConfig() if prior is None else prior
+        return Pipeline(source, rig_feat, jnp.asarray(ii), jnp.asarray(jj), jnp.asarray(st), cfg, prior)
 
 
 def _se3_where(flag, a: jaxlie.SE3, b: jaxlie.SE3) -> jaxlie.SE3:
@@ -189,6 +201,32 @@ def _frame_distance(pipe: Pipeline, buf: KeyframeBuffer, a, b) -> Float[Array, "
     return jnp.linalg.norm(uv - grid[None], axis=-1).mean() * _flow_unit(pipe.cfg, w)
 
 
+def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: grp.RouteAlignment, T: jaxlie.SE3, free, confidence):
+    """The route prior on poses `T` (K,) (world ← camera) for a BA, and which are held by it.
+
+    Each free pose is matched on the re-aligned `route` (:func:`jaxloc.grp.route_fix`,
+    within the heading gate); its cross-track target is the foot point moved by the lane
+    offset, its heading target the route tangent's. IRLS weights of the robust loss are
+    taken at `T` (the chart centre of the solve); the information grows as
+    `confidence` falls (:func:`jaxloc.grp.confidence_scale`). No prior where the gate
+    says the car is off the route, where no route point matches or past its end.
+    """
+    rp = params.route_prior
+    fix = jax.vmap(lambda p, h: grp.route_fix(rp, route, p, h))(ground_xy(T), ground_heading(T))
+    right = jnp.stack([jnp.cos(fix.heading), -jnp.sin(fix.heading)], -1)
+    e_lat = (fix.lateral - align.offset) / rp.sigma_lateral_m
+    e_head = fix.heading_error / rp.sigma_heading_rad
+    info = grp.confidence_scale(rp, confidence, params.heuristics.confidence_low, params.heuristics.confidence_high)
+    on = fix.found & ~fix.at_end & align.on_route & jnp.asarray(free) & (route.count >= 2)
+
+    def weight(e, sigma):
+        return jnp.where(on, jnp.sqrt(info * ba.robust_weight(e, rp.robust_scale, pipe.prior.robust)) / sigma, 0.0)
+
+    tangent = jnp.stack([jnp.sin(fix.heading), jnp.cos(fix.heading)], -1)
+    prior = ba.make_route_prior(fix.foot + align.offset[..., None] * right, tangent, weight(e_lat, rp.sigma_lateral_m), weight(e_head, rp.sigma_heading_rad))
+    return prior, on
+
+
 def init_state(pipe: Pipeline, example: FrameData) -> State:
     """The state before the first frame (empty buffer, identity pose)."""
     h, w = example.gt_invdepth.shape
@@ -204,6 +242,7 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
         t_fresh=jnp.asarray(0.0, jnp.float32),
         history=grp.history_init(I, jnp.asarray(0.0), size=HISTORY_SIZE),
         heur=heuristics.heuristics_init(jnp.asarray(0.0)),
+        route_align=grp.alignment_init(pipe.prior.align_points, pipe.prior.align_spacing_m),
         n_frames=jnp.asarray(0, jnp.int32),
         n_keyframes=jnp.asarray(0, jnp.int32),
     )
@@ -233,7 +272,7 @@ def _mean_flow(rev, grid) -> Float[Array, ""]:
     return (jnp.linalg.norm(rev.target - grid, axis=-1) * has).sum() / jnp.maximum(has.sum(), 1.0)
 
 
-def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: jaxlie.SE3):
+def _track(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, feats, T_pred: jaxlie.SE3):
     """Motion filter + tracking of the frame against the newest keyframe.
 
     Tracking starts from the flow the constant-velocity prediction induces through the
@@ -243,7 +282,8 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     `robust_px`, rounds after the first reweight by the residual). The motion filter's
     mean flow is, by `frontend.motion_filter`, DROID's first update at identity
     ("identity": one extra update), the tracked flow ("tracked") or the flow the tracked
-    pose induces ("induced").
+    pose induces ("induced"). With the route prior `in_tracking`, the motion-only BA
+    holds the frame to the re-aligned route too (its confidence: the first revision's).
     """
     cfg = pipe.cfg
     buf = state.buf
@@ -262,6 +302,9 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     inv = jnp.stack([buf.invdepth[k], buf.invdepth[k]])
     T_cur, first, ok_all = T_pred, None, jnp.asarray(True)
     coords = target = induced(T_pred)
+    use_prior = pipe.prior.enabled and pipe.prior.in_tracking
+    route_c = grp.aligned_route(route, state.route_align) if use_prior else None
+    prior_on = jnp.asarray(False)
     for r in range(cfg.track_rounds):
         c1, tgt = coords, target
         for _ in range(cfg.track_iters):
@@ -273,9 +316,13 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
             conf = conf * _robust_weight(cfg, rev.target, coords)
         weight = jnp.repeat(conf[..., None], 2, axis=-1)
         poses = jaxlie.SE3(jnp.stack([T_kf.wxyz_xyz, T_cur.wxyz_xyz]))
+        prior = None
+        if use_prior:
+            prior, on = _route_prior(pipe, params, route_c, state.route_align, poses, jnp.array([False, True]), first.confidence.mean())
+            prior_on = on[1]
         problem = ba.make_problem(
             poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
-            n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0,
+            n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0, prior=prior,
         )  # fmt: skip
         res = ba.solve(problem, motion_only=True, max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok_r = _ba_ok(res)
@@ -297,7 +344,7 @@ def _track(pipe: Pipeline, params: MethodParams, state: State, feats, T_pred: ja
     ok = ok_all & (buf.count > 0) & (jump < params.frontend.max_track_jump_m)
     ok = ok & (support >= params.frontend.min_track_support)
     T_track = _se3_where(ok, T_cur, T_pred)
-    return T_track, flow_mag, confidence, ok, _result_code(res)
+    return T_track, flow_mag, confidence, ok, _result_code(res), prior_on & ok
 
 
 def _stereo_invdepth(pipe: Pipeline, params: MethodParams, buf: KeyframeBuffer, feats) -> Float[Array, "h w"]:
@@ -320,10 +367,15 @@ def _stereo_invdepth(pipe: Pipeline, params: MethodParams, buf: KeyframeBuffer, 
     return jnp.where(good, rho, mean_good)
 
 
-def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, feats, T_track, index, culling):
-    """Insert the frame as a keyframe and run the windowed update ⇄ BA iterations."""
+def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, feats, T_track, index, culling, confidence):
+    """Insert the frame as a keyframe and run the windowed update ⇄ BA iterations (with
+    the route prior on the free keyframes when it is enabled; the route re-aligned
+    online, anticipation read on it too)."""
     cfg = pipe.cfg
     buf = state.buf
+    route_loaded = route
+    if pipe.prior.enabled:
+        route = grp.aligned_route(route, state.route_align)
     pred = grp.anticipate(params.grp, route, state.history, frame.t)
     use_pred = params.grp.enabled & (state.n_keyframes >= 1)
     if cfg.prediction_init == "turns":  # elsewhere the tracked pose (a measurement) starts BA
@@ -350,7 +402,7 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     coords1 = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii, jj, st)
 
     def body(carry, _):
-        T, inv, edges, target, _ok, _code, _cost = carry
+        T, inv, edges, target, _ok, _code, _cost, _on = carry
         coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
         edges, rev = pipe.source.update(edges, coords1, target)
         w = rev.confidence * edge_on[:, None, None] * _robust_weight(cfg, rev.target, coords1)
@@ -359,21 +411,25 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         onehot = (ii[:, None] == jnp.arange(K)[None]).astype(w.dtype) * edge_on[:, None]
         eta_k = jnp.einsum("ek,ehw->khw", onehot, rev.eta) / jnp.maximum(onehot.sum(0), 1.0)[:, None, None]
         eta_k = jnp.where(buf.valid[:, None, None], eta_k, 1.0)
+        prior, on = None, jnp.zeros(K, bool)
+        if pipe.prior.enabled:
+            prior, on = _route_prior(pipe, params, route, state.route_align, T, free, confidence)
         problem = ba.make_problem(
-            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid, free=free
-        )
+            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid, free=free,
+            prior=prior,
+        )  # fmt: skip
         res = ba.solve(problem, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok = _ba_ok(res)
         T = _se3_where(ok, _unit(res.poses), T)
         inv = jnp.where(ok, res.invdepth, inv)
-        return (T, inv, edges, rev.target, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf)), None
+        return (T, inv, edges, rev.target, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf), on[slot]), None
 
-    carry = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0))
+    carry = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0), jnp.asarray(False))
     # unrolled, not a lax.scan: XLA:CPU runs convolutions inside a while loop 10-35x
     # slower than outside one (eval/bench_pipeline.py), and update_iters is small
     for _ in range(cfg.update_iters):
         carry, _ = body(carry, None)
-    T, inv, _, _, ok, code, cost = carry
+    T, inv, _, _, ok, code, cost, prior_on = carry
     buf = eqx.tree_at(lambda b: (b.T_world_cam, b.invdepth), buf, (T, inv))
 
     # (a) infeasible turn: replace by the prediction, cull the previous keyframe.
@@ -389,7 +445,10 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     cull = replaced | redundant
     buf = buffer_remove(buf, slot - 1, cull)
     history = grp.history_push(state.history, T_kf, frame.t, replace_last=replaced)
-    return buf, history, T_kf, pred, replaced, cull, ok, code, cost
+    align = state.route_align
+    if pipe.prior.enabled:  # `route` here is the re-aligned one; the fit moves the loaded route
+        align = grp.alignment_update(params.route_prior, route_loaded, state.route_align, T_kf)
+    return buf, history, align, T_kf, pred, replaced, cull, ok, code, cost, prior_on
 
 
 class Decision(eqx.Module):
@@ -405,6 +464,7 @@ class Decision(eqx.Module):
     confidence: Float[Array, ""]
     track_ok: Bool[Array, ""]
     track_code: Int[Array, ""]
+    track_prior_on: Bool[Array, ""]
     heur_new: heuristics.HeuristicsState
     dec: heuristics.KeyframeDecision
     is_kf: Bool[Array, ""]
@@ -433,7 +493,7 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
         stalled = (frame.diff_prev < fp.stall_max_diff) & moving & recent & (state.n_frames > 0)
     bad = bad | stalled
 
-    T_track, flow_mag, confidence, track_ok, track_code = _track(pipe, params, state, feats, T_pred)
+    T_track, flow_mag, confidence, track_ok, track_code, track_prior_on = _track(pipe, params, route, state, feats, T_pred)
     step_len = jnp.linalg.norm(T_track.translation() - state.T_world_cam.translation())
     too_fast = (step_len > max_step) & (state.n_frames > 0)
     T_track = _se3_where(too_fast, T_pred, T_track)
@@ -447,27 +507,30 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     heur_new, dec = heuristics.keyframe_step(params.heuristics, state.heur, confidence, flow_mag, frame.t, speed)
     first = state.n_keyframes == 0
     is_kf = (dec.is_keyframe | first) & ~bad & frame.present
-    return Decision(feats, state.n_frames, T_pred, bad, stalled, T_track, flow_mag, confidence, track_ok, track_code, heur_new, dec, is_kf)
+    return Decision(
+        feats, state.n_frames, T_pred, bad, stalled, T_track, flow_mag, confidence, track_ok, track_code, track_prior_on & ~too_fast,
+        heur_new, dec, is_kf,
+    )  # fmt: skip
 
 
 def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
     """The keyframe half: insert, update ⇄ BA over the window, turn check, culling."""
-    buf, history, T_kf, pred, replaced, cull, ok, code, cost = _keyframe(
-        pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled
+    buf, history, align, T_kf, pred, replaced, cull, ok, code, cost, prior_on = _keyframe(
+        pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence
     )
-    return buf, history, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost
+    return buf, history, align, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost, prior_on
 
 
 def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
     """The non-keyframe half: the tracked pose, the buffer unchanged."""
     f = jnp.asarray(False)
-    return (state.buf, state.history, d.T_track, d.T_pred, f, f, f, d.track_ok, d.track_code,
-            jnp.zeros((), d.flow_mag.dtype))  # fmt: skip
+    return (state.buf, state.history, state.route_align, d.T_track, d.T_pred, f, f, f, d.track_ok, d.track_code,
+            jnp.zeros((), d.flow_mag.dtype), d.track_prior_on)  # fmt: skip
 
 
 def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, FrameOutput]:
     """Assemble the new state and the frame's output from either branch's result."""
-    buf, history, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost = branch
+    buf, history, align, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost, prior_on = branch
     bad, is_kf, dec = d.bad, d.is_kf, d.dec
     T_new = _se3_where(bad | ~_finite_se3(T_new), d.T_pred, T_new)
     T_new = _se3_where(_finite_se3(T_new), T_new, state.T_world_cam)
@@ -482,6 +545,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, 
         t_fresh=jnp.where(d.stalled, state.t_fresh, jnp.asarray(frame.t, state.t_fresh.dtype)),
         history=history,
         heur=heur,
+        route_align=align,
         n_frames=state.n_frames + 1,
         n_keyframes=state.n_keyframes + is_kf.astype(jnp.int32),
     )
@@ -500,6 +564,9 @@ def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, 
         forced=dec.forced & is_kf,
         bad_frame=bad,
         stalled=d.stalled,
+        prior_on=prior_on & ~bad,
+        on_route=align.on_route,
+        route_lateral=align.residual,
         ba_ok=ok & ~bad,
         ba_result=code,
         ba_cost=cost,

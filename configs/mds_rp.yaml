@@ -1,0 +1,12 @@
+# MDS+RP: MDS with the route as a soft prior in BA (cross-track and heading residuals of
+# every free keyframe, and of every tracked frame, against the route re-aligned online;
+# along-track free; Cauchy loss; off where the car has left the route). No anticipation:
+# keyframes start from the tracked pose as in MDS. See jaxloc.grp.RoutePriorConfig.
+name: MDS+RP
+route_prior:
+  enabled: true
+heuristics:
+  # not enabled; the route prior reads its confidence bounds (calibrated to this
+  # network, see mds_cgrp_h.yaml) to weigh the route more where the images say less
+  confidence_low: 0.015
+  confidence_high: 0.038

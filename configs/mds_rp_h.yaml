@@ -1,0 +1,12 @@
+# MDS+RP+H: the route prior (mds_rp.yaml) plus the keyframe heuristics
+# (confidence-scaled threshold, low-confidence mode, rest, 0.25 s max gap,
+# infeasible-turn replacement by the constant-velocity prediction).
+name: MDS+RP+H
+route_prior:
+  enabled: true
+heuristics:
+  enabled: true
+  # calibrated to this network (paper: 0.04 / 0.1 on DROID-SLAM's confidence):
+  #   .venv/bin/python train/calibrate_heuristics.py  -> confidence_high = p10 of clear pairs, low = 0.4 x high
+  confidence_low: 0.015
+  confidence_high: 0.038
