@@ -47,12 +47,18 @@ def test_residuals_in_closed_form(x64):
     T_wc = jaxlie.SE3(T_wc.wxyz_xyz[None])
     prior = ba.make_route_prior(jnp.array([[0.0, 2.0]]), jnp.array([[0.0, 3.0]]), jnp.array([2.0]), jnp.array([4.0]))
     r = np.asarray(ba.prior_residuals(prior, T_wc.inverse()))[0]
-    np.testing.assert_allclose(r, [2.0 * 1.0, 4.0 * yaw], rtol=1e-12)  # 1 m right of the z axis, 30° off it
+    np.testing.assert_allclose(r, [2.0 * 1.0, 4.0 * yaw, 0, 0, 0, 0, 0, 0], rtol=1e-12)  # 1 m right of the z axis, 30° off it; no gauge
     # heading wraps: a camera at +179° is 2° left of a route at −179° (= 181°), not 358° right
     T2 = jaxlie.SE3(jaxlie.SE3.from_rotation(jaxlie.SO3.from_y_radians(np.deg2rad(179.0))).wxyz_xyz[None])
     p2 = ba.make_route_prior(jnp.zeros((1, 2)), jnp.array([[np.sin(np.deg2rad(-179.0)), np.cos(np.deg2rad(-179.0))]]), jnp.ones(1), jnp.ones(1))
     np.testing.assert_allclose(np.asarray(ba.prior_residuals(p2, T2.inverse()))[0, 1], np.deg2rad(-2.0), atol=1e-12)
     # a broken route point gives no residual, and the robust weights are the textbook ones
+    # the soft gauge: a pose exp(δ) from its anchor has residuals w ⊙ δ
+    delta = jnp.array([0.03, -0.02, 0.05, 0.01, -0.02, 0.004])
+    wa = jnp.array([[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]])
+    pa = ba.make_route_prior(jnp.zeros((1, 2)), jnp.array([[0.0, 1.0]]), jnp.zeros(1), jnp.zeros(1), T_wc, wa)
+    moved = jaxlie.SE3(T_wc.wxyz_xyz) @ jaxlie.SE3.exp(delta[None])
+    np.testing.assert_allclose(np.asarray(ba.prior_residuals(pa, moved.inverse()))[0, 2:], np.asarray(wa[0] * delta), rtol=1e-9, atol=1e-12)
     bad = ba.make_route_prior(jnp.array([[np.nan, 0.0]]), jnp.array([[0.0, 1.0]]), jnp.ones(1), jnp.ones(1))
     assert np.all(np.asarray(ba.prior_residuals(bad, T_wc.inverse())) == 0)
     np.testing.assert_allclose(ba.robust_weight(jnp.array([0.0, 1.0, 3.0]), 1.0), [1.0, 0.5, 0.1])
@@ -63,6 +69,10 @@ def test_residuals_in_closed_form(x64):
 def problem(window):
     w = window
     prior = _line_prior(w, 0.2, 5.0, 20.0)
+    # pose 0 is free but anchored (the soft gauge) to a pose 2 cm / 0.6° from its start
+    anchor = jaxlie.SE3(w.poses_init.wxyz_xyz[0]) @ jaxlie.SE3.exp(jnp.array([0.02, -0.01, 0.01, 0.003, 0.01, -0.002]))
+    w_anchor = jnp.zeros((K, 6)).at[0].set(jnp.array([10.0, 1e3, 1e3, 1e3, 50.0, 1e3]))
+    prior = eqx.tree_at(lambda p: (p.anchor, p.w_anchor), prior, (jnp.broadcast_to(anchor.wxyz_xyz, (K, 7)), w_anchor))
     free = jnp.array([True, False, True])  # a held pose between free ones: it must get no prior block
     return ba.make_problem(
         w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight, w.eta,
@@ -86,7 +96,7 @@ def test_normal_equations_with_the_prior_match_the_dense_jacobian(problem):
     Jp, Jd = jax.jacfwd(flat, argnums=(0, 1))(*y)
     J = np.concatenate([np.asarray(Jp).reshape(r.shape[0], -1), np.asarray(Jd).reshape(r.shape[0], -1)], 1)
     P = 6 * K
-    assert r.shape[0] == problem.num_edges * H * W * 2 + K * H * W + 2 * K  # the prior's 2K residuals are in
+    assert r.shape[0] == problem.num_edges * H * W * 2 + K * H * W + 8 * K  # the prior's 8K residuals are in
     np.testing.assert_allclose(neq.H_pp, (J.T @ J)[:P, :P], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(neq.g_p, (J.T @ np.asarray(r))[:P], rtol=1e-9, atol=1e-9)
     held = np.repeat(~np.asarray(problem.free), 6)

@@ -86,7 +86,9 @@ def test_online_alignment_recovers_the_route_misalignment(theta_deg, shift, scal
     route_true, xy = _l_route()
     th = math.radians(theta_deg)
     xy_wrong = _similarity(th, np.asarray(shift), scale, xy)
-    p = RoutePriorConfig(enabled=True, align_scale=fit_scale, align_sigma_shift_m=20.0, align_sigma_log_scale=0.1).to_params()
+    p = RoutePriorConfig(
+        enabled=True, align_online=True, align_scale=fit_scale, align_sigma_shift_m=20.0, align_sigma_log_scale=0.1, align_effective_points=64.0
+    ).to_params()
     route = grp.prepare_route(xy_wrong, 0.5, 6.0)
     road = np.asarray(route_true.points)[: int(route_true.count)]  # the smoothed road (the car cuts the corner)
     pts, psi = _drive_points(road, 1.0, offset)

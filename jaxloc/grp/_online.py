@@ -68,8 +68,11 @@ class RoutePriorParams(eqx.Module):
     align_sigma_shift_m: Float[Array, ""]
     align_sigma_offset_m: Float[Array, ""]
     align_sigma_log_scale: Float[Array, ""]
+    align_effective_points: Float[Array, ""]
     off_route_m: Float[Array, ""]
     off_route_heading_rad: Float[Array, ""]
+    anchor_sigma_lateral_m: Float[Array, ""]
+    anchor_sigma_yaw_rad: Float[Array, ""]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,12 +106,19 @@ class RoutePriorConfig:
     - `align_sigma_m`: Cauchy scale (m) of the alignment fit's cross-track residuals.
     - `align_sigma_theta_deg`, `align_sigma_shift_m`, `align_sigma_offset_m`,
       `align_sigma_log_scale`: the fit's prior standard deviations of the rotation, the
-      shift, the lane offset and the log scale about zero (the start alignment): they
-      resolve what one straight road leaves open (shift across it against lane offset).
+      shift and the log scale about zero (the start alignment), and of the lane offset
+      about the start pose's: they resolve what one straight road leaves open (shift
+      across it against lane offset, shift along it).
+    - `align_effective_points`: the stored history weighs as at most this many
+      independent keyframes (their VO errors are one correlated drift).
     - `off_route_m`, `off_route_heading_deg`: a keyframe whose cross-track residual
       (after the lane offset) or heading error exceeds these, or that matches no route
       point, is an outlier; when most of the newest keyframes are, the car has left the
       route and the prior is off until they all fit again.
+    - `anchor_sigma_lateral_m`, `anchor_sigma_yaw_deg`: the window's oldest keyframe is
+      not held but anchored (:class:`jaxloc.ba.RoutePrior`): per keyframe BA it may move
+      across the track and turn by about these while the route holds it; along the
+      track, in height, pitch and roll (what the route does not observe) it is held.
     """
 
     enabled: bool = static_field(False)
@@ -122,7 +132,7 @@ class RoutePriorConfig:
     gate_heading_deg: float = param_field(30.0, name="gate_heading_rad", convert=math.radians)
     gate_distance_m: float = param_field(15.0)
     end_margin_m: float = param_field(2.0)
-    align_online: bool = param_field(True)
+    align_online: bool = param_field(False)
     align_scale: bool = param_field(False)
     align_spacing_m: float = param_field(2.0)
     align_sigma_m: float = param_field(1.0)
@@ -130,8 +140,11 @@ class RoutePriorConfig:
     align_sigma_shift_m: float = param_field(3.0)
     align_sigma_offset_m: float = param_field(3.0)
     align_sigma_log_scale: float = param_field(0.05)
+    align_effective_points: float = param_field(4.0)
     off_route_m: float = param_field(5.0)
-    off_route_heading_deg: float = param_field(20.0, name="off_route_heading_rad", convert=math.radians)
+    off_route_heading_deg: float = param_field(10.0, name="off_route_heading_rad", convert=math.radians)
+    anchor_sigma_lateral_m: float = param_field(0.1)
+    anchor_sigma_yaw_deg: float = param_field(0.5, name="anchor_sigma_yaw_rad", convert=math.radians)
 
     def __post_init__(self):
         if self.robust not in ("cauchy", "huber"):
@@ -140,7 +153,8 @@ class RoutePriorConfig:
             raise ValueError(f"align_points must be even and >= 8, got {self.align_points}")
         for name in ("sigma_lateral_m", "sigma_heading_deg", "robust_scale", "gate_heading_deg", "gate_distance_m",
                      "align_spacing_m", "align_sigma_m", "align_sigma_theta_deg", "align_sigma_shift_m",
-                     "align_sigma_offset_m", "align_sigma_log_scale", "off_route_m", "off_route_heading_deg"):  # fmt: skip
+                     "align_sigma_offset_m", "align_sigma_log_scale", "off_route_m", "off_route_heading_deg",
+                     "anchor_sigma_lateral_m", "anchor_sigma_yaw_deg"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.low_confidence_gain < 0.0 or self.end_margin_m < 0.0:
@@ -218,7 +232,9 @@ class RouteAlignment(eqx.Module):
     - `points` (M, 2), `heading` (M,): the keyframe history the fit reads (world ground
       positions and headings), `count` (), `spacing` () (m, doubles at each decimation).
     - `theta` (), `shift` (2,), `log_scale` (): the correction; `offset` () the lane
-      offset (m, positive right of the route).
+      offset (m, positive right of the route); `offset0` () the first keyframe's
+      cross-track offset, where the lane offset's regulariser is centred (the start
+      pose is the one the VO has not yet drifted from, and no prior has moved).
     - `recent_bad` (4,): outlier flags of the newest keyframes (the gate's input);
       `recent_fit` (4, 5): the correction (θ, shift, log scale, offset) before each of
       their updates, the one reverted to when the gate goes off; `on_route` (): the
@@ -234,6 +250,7 @@ class RouteAlignment(eqx.Module):
     shift: Float[Array, "2"]
     log_scale: Float[Array, ""]
     offset: Float[Array, ""]
+    offset0: Float[Array, ""]
     recent_bad: Bool[Array, " G"]
     recent_fit: Float[Array, "G 5"]
     on_route: Bool[Array, ""]
@@ -252,6 +269,7 @@ def alignment_init(size: int = 64, spacing: float = 2.0, dtype=jnp.float32) -> R
         shift=jnp.zeros(2, dtype),
         log_scale=z,
         offset=z,
+        offset0=z,
         recent_bad=jnp.zeros(_GATE, bool),
         recent_fit=jnp.zeros((_GATE, 5), dtype),
         on_route=jnp.asarray(True),
@@ -325,17 +343,22 @@ def _fit(params: RoutePriorParams, route: Route, state: RouteAlignment) -> Route
         fix = jax.vmap(lambda p, h: route_fix(params, r, p, h))(state.points, state.heading)
         e = fix.lateral - x[4]
         w = use & fix.found & ~fix.at_end
-        w = w / (1.0 + (e / params.align_sigma_m) ** 2)  # Cauchy IRLS weight
+        w = w / (1.0 + (e / params.align_sigma_m) ** 2) / params.align_sigma_m**2  # Cauchy IRLS weight
+        # the history counts as at most `align_effective_points` observations: the VO's
+        # errors at consecutive keyframes are one drift, not independent, and a fit that
+        # trusted them all would follow the drift the prior is there to remove
+        w = w * jnp.minimum(1.0, params.align_effective_points / jnp.maximum(jnp.sum(w > 0), 1))
         right = jnp.stack([jnp.cos(fix.heading), -jnp.sin(fix.heading)], -1)
         v = fix.foot - (route.points[0] + x[1:3])  # from the moved pivot
         # the route moved by (dθ about the pivot, shift d, scale ds) moves the foot point by
         # dθ·(v_z, −v_x) + d + ds·v; the lateral offset falls by its right component
         J = -jnp.stack([jnp.sum(right * jnp.stack([v[:, 1], -v[:, 0]], -1), -1), right[:, 0], right[:, 1], jnp.sum(right * v, -1), jnp.ones_like(e)], -1)
         H = jnp.einsum("m,ma,mb->ab", w, J, J) + jnp.diag(inv_var)
-        g = jnp.einsum("m,ma,m->a", w, J, e) + inv_var * x
+        g = jnp.einsum("m,ma,m->a", w, J, e) + inv_var * (x - x0)
         dx = jnp.linalg.solve(H, -g)
         return jnp.where(jnp.all(jnp.isfinite(dx)), x + dx, x), None
 
+    x0 = jnp.zeros(5, x.dtype).at[4].set(state.offset0)
     x, _ = jax.lax.scan(iteration, x, None, length=_ALIGN_ITERS)
     return _with_vector(state, jnp.where(params.align_online & (state.count >= 3), x, _vector(state)))
 
@@ -359,6 +382,10 @@ def alignment_update(params: RoutePriorParams, route: Route, state: RouteAlignme
         bad = ~fix.found | fix.at_end | (jnp.abs(e) > params.off_route_m) | (jnp.abs(fix.heading_error) > params.off_route_heading_rad)
         return bad, jnp.where(fix.found, e, 0.0)
 
+    first = state.count == 0
+    fix0 = route_fix(params, route, p, psi)
+    off0 = jnp.where(first & fix0.found, fix0.lateral, state.offset0)
+    state = eqx.tree_at(lambda s: (s.offset0, s.offset), state, (off0, jnp.where(first, off0, state.offset)))
     x_before = _vector(state)
     pushed = _push(state, p, psi)
     # off the route the fit is frozen: a detour's keyframes would otherwise drag the

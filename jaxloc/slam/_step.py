@@ -44,6 +44,11 @@ from jaxloc.slam._source import CorrespondenceSource, FrameData
 # optimistix's default Cauchy test (1e-4 on scaled variables) stops early, and in a
 # sliding window those inexact solves compound from keyframe to keyframe.
 _TOL = 1e-8
+# the soft gauge of a window with the route prior holds its oldest keyframe along the
+# track, in height, pitch and roll to 1 mm / 1 mrad: held, as without the prior, but as a
+# residual so that the route may move it across the track and in yaw
+_HELD_M = 1e-3
+_HELD_RAD = 1e-3
 # keyframes kept for the motion models and the curvature test: the curvature baseline
 # (8 m in the shipped configs) must fit in it at turning speed with keyframes forced
 # every 0.25 s. 8 keyframes spanned ~4-8 m at the suite's turns, so the GRP never
@@ -201,7 +206,7 @@ def _frame_distance(pipe: Pipeline, buf: KeyframeBuffer, a, b) -> Float[Array, "
     return jnp.linalg.norm(uv - grid[None], axis=-1).mean() * _flow_unit(pipe.cfg, w)
 
 
-def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: grp.RouteAlignment, T: jaxlie.SE3, free, confidence):
+def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: grp.RouteAlignment, T: jaxlie.SE3, free, confidence, anchor=None):
     """The route prior on poses `T` (K,) (world ← camera) for a BA, and which are held by it.
 
     Each free pose is matched on the re-aligned `route` (:func:`jaxloc.grp.route_fix`,
@@ -210,6 +215,8 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     taken at `T` (the chart centre of the solve); the information grows as
     `confidence` falls (:func:`jaxloc.grp.confidence_scale`). No prior where the gate
     says the car is off the route, where no route point matches or past its end.
+    With `anchor` (a pose), pose 0 is the window's soft gauge: held to it, loosely
+    across the track and in yaw where the route holds it, else tightly in all six.
     """
     rp = params.route_prior
     fix = jax.vmap(lambda p, h: grp.route_fix(rp, route, p, h))(ground_xy(T), ground_heading(T))
@@ -218,12 +225,27 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     e_head = fix.heading_error / rp.sigma_heading_rad
     info = grp.confidence_scale(rp, confidence, params.heuristics.confidence_low, params.heuristics.confidence_high)
     on = fix.found & ~fix.at_end & align.on_route & jnp.asarray(free) & (route.count >= 2)
+    on = on & (jnp.abs(fix.heading_error) <= rp.off_route_heading_rad)  # this pose is off the road now
+
+    # a pose whose heading disagrees with the route's is not on this road (yet): its
+    # cross-track residual would pull it along its own track, so it is weighted by the
+    # heading's robust weight too
+    agree = ba.robust_weight(e_head, rp.robust_scale, pipe.prior.robust)
 
     def weight(e, sigma):
-        return jnp.where(on, jnp.sqrt(info * ba.robust_weight(e, rp.robust_scale, pipe.prior.robust)) / sigma, 0.0)
+        return jnp.where(on, jnp.sqrt(info * agree * ba.robust_weight(e, rp.robust_scale, pipe.prior.robust)) / sigma, 0.0)
 
     tangent = jnp.stack([jnp.sin(fix.heading), jnp.cos(fix.heading)], -1)
-    prior = ba.make_route_prior(fix.foot + align.offset[..., None] * right, tangent, weight(e_lat, rp.sigma_lateral_m), weight(e_head, rp.sigma_heading_rad))
+    held = jnp.array([1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_RAD, 1 / _HELD_RAD, 1 / _HELD_RAD], T.wxyz_xyz.dtype)
+    w_anchor = None
+    if anchor is not None:
+        loose = held.at[0].set(1 / rp.anchor_sigma_lateral_m).at[4].set(1 / rp.anchor_sigma_yaw_rad)
+        w_anchor = jnp.zeros((T.wxyz_xyz.shape[0], 6), held.dtype).at[0].set(jnp.where(on[0], loose, held))
+        anchor = jaxlie.SE3(jnp.broadcast_to(anchor.wxyz_xyz, T.wxyz_xyz.shape))
+    prior = ba.make_route_prior(
+        fix.foot + align.offset[..., None] * right, tangent, weight(e_lat, rp.sigma_lateral_m), weight(e_head, rp.sigma_heading_rad),
+        anchor, w_anchor,
+    )  # fmt: skip
     return prior, on
 
 
@@ -399,6 +421,8 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     edges = pipe.source.init_edges(feats_i, feats_j, st, ii)
     K = buf.size
     free = buf.valid & (jnp.arange(K) > 0)  # gauge: the oldest keyframe in the window is held
+    if pipe.prior.enabled:  # ... or anchored (the soft gauge, see _route_prior)
+        free, anchor = buf.valid, _take1(buf.T_world_cam, 0)
     coords1 = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii, jj, st)
 
     def body(carry, _):
@@ -413,7 +437,7 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         eta_k = jnp.where(buf.valid[:, None, None], eta_k, 1.0)
         prior, on = None, jnp.zeros(K, bool)
         if pipe.prior.enabled:
-            prior, on = _route_prior(pipe, params, route, state.route_align, T, free, confidence)
+            prior, on = _route_prior(pipe, params, route, state.route_align, T, free, confidence, anchor)
         problem = ba.make_problem(
             T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid, free=free,
             prior=prior,

@@ -1,0 +1,168 @@
+"""The route prior on a drifting VO: it removes drift with the right route and does no
+harm with a wrong one (offset, rotated, scaled, a wrong branch, a route that ends, a
+route of another city), and its state is visible per frame.
+
+The VO is the oracle source on the analytic world of :mod:`slam_scene`, fed a
+trajectory that yaws away from the true one at a constant rate: its correspondences are
+exact for the drifting trajectory, so the VO follows that drift as a real one follows
+its heading error, and the ATE of MDS is that drift.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import pytest
+
+from jaxloc import geometry as g
+from jaxloc import grp, slam
+from jaxloc.data import Trajectory
+from jaxloc.grp import RoutePriorConfig
+from jaxloc.heuristics import HeuristicsConfig
+from jaxloc.metrics import ate
+from jaxloc.slam import FrontendConfig, MethodConfig
+
+from slam_scene import drive, scene_invdepth, textures
+
+H, W, N, CHUNK, FPS = 64, 192, 64, 32, 16.0
+DRIFT = math.radians(2.0)  # rad/s of yaw drift: 8.0° over the 4 s drive
+LANE = 1.75  # the car drives this far right of the route (the road's centreline)
+
+MDS = MethodConfig(
+    name="MDS-oracle", source="oracle", height=H, width=W, chunk=CHUNK,
+    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1),
+    heuristics=HeuristicsConfig(enabled=False, fixed_threshold=0.6),
+)  # fmt: skip
+RP_H = MethodConfig(
+    name="MDS+RP+H-oracle", source="oracle", height=H, width=W, chunk=CHUNK,
+    frontend=MDS.frontend,
+    # the heuristics' thresholds scaled to these small images (1/8 px of a 192-wide one)
+    heuristics=HeuristicsConfig(enabled=True, threshold_low=0.45, threshold_high=0.6, fixed_threshold=0.6, minimised_threshold=2.0),
+    route_prior=RoutePriorConfig(enabled=True),
+)  # fmt: skip
+
+
+class DriftingOracle(slam.CorrespondenceSource):
+    """The oracle's correspondences for the true trajectory yawed by `rate` × t about
+    the world origin (a VO whose heading error grows at `rate` rad/s)."""
+
+    oracle: slam.OracleSource
+    rate: float = eqx.field(static=True)
+
+    def features(self, frame):
+        f = self.oracle.features(frame)
+        drift = jaxlie.SE3.from_rotation(jaxlie.SO3.from_y_radians(self.rate * frame.t))
+        return eqx.tree_at(lambda x: x.gt_pose, f, (drift @ jaxlie.SE3(f.gt_pose)).wxyz_xyz)
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        return self.oracle.init_edges(feats_i, feats_j, is_stereo, ii)
+
+    def update(self, edges, coords1, target):
+        return self.oracle.update(edges, coords1, target)
+
+
+def _road(offset_m: float = LANE) -> np.ndarray:
+    """The road the car drives, `offset_m` to the left of its path, 90 m of it."""
+    path = drive(int(90 / 8.0 * FPS), FPS)
+    xz = np.array([[float(T.translation()[0]), float(T.translation()[2])] for T in path])
+    psi = np.array([float(g.ground_heading(T)) for T in path])
+    left = np.stack([-np.cos(psi), np.sin(psi)], 1)
+    return xz + offset_m * left
+
+
+def _rot(theta, xz):
+    return np.asarray(grp.rotate_ground(theta, xz))
+
+
+ROUTES = {
+    "right": lambda r: r,
+    "offset_5m": lambda r: r,  # the road's centreline drawn 5 m to its left (see _route)
+    "shifted_5m": lambda r: r + np.array([-5.0, 0.0]),  # the whole route 5 m west: across the first leg, along the second
+    "rotated_3deg": lambda r: _rot(math.radians(3.0), r - r[0]) + r[0],
+    "scaled_3pct": lambda r: (r - r[0]) * 1.03 + r[0],
+    "wrong_branch": lambda r: np.array([r[0], r[0] + [0.0, 90.0]]),  # straight on where the car turns
+    "ends_halfway": lambda r: r[: len(r) // 6],  # the route stops 15 m in, before the turn
+    "other_city": lambda r: r[0] + np.array([[0.0, 0.0], [0.0, 8.0], [-20.0, 14.0], [-20.0, 60.0]]),
+}
+
+
+def make_world():
+    """(rig, drifting source, frames, ground truth) of the 4 s drive."""
+    rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
+    rf = rig.downsampled(8)
+    poses = drive(N, FPS)
+    inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
+    left, right = textures(N, H, W)
+    frames = slam.FrameData(
+        left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(N, dtype=jnp.float32) / FPS,
+        present=jnp.ones(N, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
+    )  # fmt: skip
+    source = DriftingOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), DRIFT)
+    gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
+    return rig, source, frames, gt
+
+
+@pytest.fixture(scope="module")
+def world():
+    return make_world()
+
+
+def _run(world, cfg, route):
+    rig, source, frames, gt = world
+    pipe = slam.make_pipeline(cfg, rig, source=source)
+    params = cfg.to_params()
+    state = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    outs = []
+    for a in range(0, N, CHUNK):
+        state, o = slam.run_frames(pipe, params, route, state, jax.tree.map(lambda x: x[a : a + CHUNK], frames))
+        outs.append(slam.outputs_to_numpy(o))
+    o = {k: np.concatenate([x[k] for x in outs]) for k in outs[0]}
+    est = Trajectory.from_matrices(gt.timestamps, np.stack([np.asarray(jaxlie.SE3(q).as_matrix()) for q in o["T_world_cam"]]))
+    return ate(gt, est, "sim3").rmse, o
+
+
+@pytest.fixture(scope="module")
+def mds_ate(world):
+    return _run(world, MDS, grp.empty_route())[0]
+
+
+def _route(name):
+    road = _road(LANE + 5.0) if name == "offset_5m" else _road()
+    return grp.prepare_route(ROUTES[name](road), 0.5, 6.0, max_points=512)
+
+
+def test_the_drifting_vo_drifts(mds_ate):
+    print(f"MDS ATE {mds_ate:.3f} m")
+    assert 0.2 < mds_ate < 2.0  # the drift is there to be removed (and the VO is otherwise exact)
+
+
+def test_the_right_route_removes_most_of_the_drift(world, mds_ate):
+    err, o = _run(world, RP_H, _route("right"))
+    print(f"MDS {mds_ate:.3f} m, MDS+RP+H {err:.3f} m; prior on {o['prior_on'].mean():.0%} of frames")
+    assert o["on_route"].all() and o["prior_on"][5:].mean() > 0.9
+    assert err < 0.5 * mds_ate
+
+
+SHIFT_XFAIL = pytest.mark.xfail(
+    strict=True,
+    reason="a route shifted 5 m in the world (not across its own track) is a 5 m cross-track error only after "
+    "the turn, where the start's lane offset no longer explains it; before the gate trips the prior costs "
+    "+9..14 % ATE here (the online alignment, which could learn the shift, follows the VO's drift instead)",
+)
+
+
+@pytest.mark.parametrize("fault", [pytest.param(k, marks=SHIFT_XFAIL) if k == "shifted_5m" else k for k in ROUTES if k != "right"])
+def test_a_wrong_route_does_no_harm(world, mds_ate, fault):
+    err, o = _run(world, RP_H, _route(fault))
+    off = ~o["on_route"].astype(bool)
+    print(f"{fault}: MDS {mds_ate:.3f} m, MDS+RP+H {err:.3f} m; off the route from frame "
+          f"{np.argmax(off) if off.any() else '-'}, prior on {o['prior_on'].mean():.0%} of frames")  # fmt: skip
+    assert err <= 1.05 * mds_ate
+    if fault in ("wrong_branch", "ends_halfway", "other_city"):
+        # the prior's state is visible: switched off where the route stops fitting
+        assert off.any() and not o["prior_on"][-8:].any()
