@@ -5,10 +5,17 @@ mode, rest, max gap), the constant-acceleration speed, anticipate (route match o
 points, GRP and constant-velocity predictions, CGRP), check_turn and the keyframe-history
 update — inside one jitted lax.scan over a synthetic drive, i.e. the way the pipeline
 runs them (one top-level jit, no jit inside the body). Compile and run time are reported
-separately. The MDS step does not exist yet, so the "% of the MDS step" figure is left
-for eval/bench_pipeline.py; pass --mds-ms to get it against a measured step time.
+separately; pass --mds-ms to get the "% of the MDS step" figure against a measured step time.
+
+With ``--route-prior SEQ_DIR`` it measures the route prior's overhead instead, inside the
+real step: MDS (configs/mds.yaml) and MDS+RP (configs/mds_rp.yaml) run the jitted
+``slam.step`` over the same frames of the sequence (its own route), after the same
+warm-up; keyframes and tracked frames are timed apart (a per-kind median, so the two
+methods' different keyframe counts do not enter) and combined with MDS's keyframe
+fraction into the per-frame overhead in % of the MDS step (target ≤ 5 %).
 
     .venv/bin/python eval/bench_grp.py [--frames 2000] [--route-km 2] [--repeats 5] [--mds-ms X]
+    .venv/bin/python eval/bench_grp.py --route-prior SEQ_DIR [--frames 64]
 """
 
 from __future__ import annotations
@@ -72,6 +79,47 @@ def make_scan(gparams, hparams, route):
     return run
 
 
+def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
+    """MDS vs MDS+RP step times per keyframe and per tracked frame (see the docstring)."""
+    import equinox as eqx
+
+    from jaxloc import slam
+
+    cfgs = [slam.load_method_config(f"configs/{n}.yaml") for n in ("mds", "mds_rp")]
+    seq = slam.open_for_method(seq_dir, cfgs[0])
+    route = slam.resolve_route(seq, cfgs[1]).route
+    n = warmup + frames
+    chunk = seq.read_chunk(0, n, pad=False)
+    h8, w8 = cfgs[0].height // 8, cfgs[0].width // 8
+    data = slam.FrameData(
+        left=jnp.asarray(chunk.left), right=jnp.asarray(chunk.right), t=jnp.asarray(chunk.times - chunk.times[0], jnp.float32),
+        present=jnp.asarray(chunk.valid), gt_pose=jnp.zeros((n, 7), jnp.float32), gt_invdepth=jnp.zeros((n, h8, w8), jnp.float32),
+        diff_prev=jnp.asarray(slam.frame_differences(np.asarray(chunk.left), np.asarray(chunk.right), None)),
+    )  # fmt: skip
+    step = eqx.filter_jit(slam.step)
+    res = {}
+    for cfg in cfgs:
+        pipe = slam.make_pipeline(cfg, seq.rig)
+        params = cfg.to_params()
+        first = jax.tree.map(lambda x: x[0], data)
+        state = slam.init_state(pipe, first)
+        t_kf, t_tr = [], []
+        for k in range(warmup + frames):
+            f = jax.tree.map(lambda x: x[k], data)
+            t0 = time.perf_counter()
+            state, o = jax.block_until_ready(step(pipe, params, route, state, f))
+            dt = time.perf_counter() - t0
+            if k >= warmup:
+                (t_kf if bool(o.is_keyframe) else t_tr).append(dt)
+        res[cfg.name] = (float(np.median(t_kf)) * 1e3, float(np.median(t_tr)) * 1e3, len(t_kf) / frames)
+        print(f"{cfg.name}: keyframe {res[cfg.name][0]:.1f} ms (n={len(t_kf)}), tracked frame {res[cfg.name][1]:.1f} ms (n={len(t_tr)})")
+    (kf0, tr0, f0), (kf1, tr1, _) = res["MDS"], res["MDS+RP"]
+    mds = f0 * kf0 + (1 - f0) * tr0
+    rp = f0 * kf1 + (1 - f0) * tr1
+    print(f"per frame at MDS's keyframe fraction {f0:.2f}: MDS {mds:.1f} ms, MDS+RP {rp:.1f} ms: "
+          f"overhead {100 * (rp - mds) / mds:+.1f} % (target <= 5 %)")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
@@ -80,7 +128,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mds-ms", type=float, default=None, help="MDS step time (ms/frame) for the % figure")
+    ap.add_argument("--route-prior", metavar="SEQ_DIR", default=None, help="measure the route prior's overhead in the step on this sequence")
     args = ap.parse_args()
+    if args.route_prior:
+        route_prior_overhead(args.route_prior, args.frames if args.frames != 2000 else 64)
+        return
     print(f"seed={args.seed}")
 
     T, t, conf, flow, route_xy = drive(args.frames, args.hz, args.seed)

@@ -24,6 +24,7 @@ SECTIONS = [
     (FrontendConfig, FrontendParams),
     (grp.GrpConfig, grp.GrpParams),
     (heuristics.HeuristicsConfig, heuristics.HeuristicsParams),
+    (grp.RoutePriorConfig, grp.RoutePriorParams),
 ]
 
 
