@@ -97,20 +97,22 @@ def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
         diff_prev=jnp.asarray(slam.frame_differences(np.asarray(chunk.left), np.asarray(chunk.right), None)),
     )  # fmt: skip
     step = eqx.filter_jit(slam.step)
-    res = {}
+    runs = []
     for cfg in cfgs:
         pipe = slam.make_pipeline(cfg, seq.rig)
-        params = cfg.to_params()
-        first = jax.tree.map(lambda x: x[0], data)
-        state = slam.init_state(pipe, first)
-        t_kf, t_tr = [], []
-        for k in range(warmup + frames):
-            f = jax.tree.map(lambda x: x[k], data)
+        runs.append([cfg, pipe, cfg.to_params(), slam.init_state(pipe, jax.tree.map(lambda x: x[0], data)), [], []])
+    for k in range(n):  # the two methods frame by frame, so a busy machine slows both alike
+        f = jax.tree.map(lambda x: x[k], data)
+        for run in runs:
+            cfg, pipe, params, state, t_kf, t_tr = run
             t0 = time.perf_counter()
             state, o = jax.block_until_ready(step(pipe, params, route, state, f))
             dt = time.perf_counter() - t0
+            run[3] = state
             if k >= warmup:
                 (t_kf if bool(o.is_keyframe) else t_tr).append(dt)
+    res = {}
+    for cfg, _, _, _, t_kf, t_tr in runs:
         res[cfg.name] = (float(np.median(t_kf)) * 1e3, float(np.median(t_tr)) * 1e3, len(t_kf) / frames)
         print(f"{cfg.name}: keyframe {res[cfg.name][0]:.1f} ms (n={len(t_kf)}), tracked frame {res[cfg.name][1]:.1f} ms (n={len(t_tr)})")
     (kf0, tr0, f0), (kf1, tr1, _) = res["MDS"], res["MDS+RP"]
