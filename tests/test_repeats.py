@@ -110,3 +110,25 @@ def test_readme_real_image_medians_come_from_the_committed_runs():
         assert f"| {clear} | {heavy} | {night.replace('(1/5 lost)', '(1 of 5 lost)')} |" in readme, (method, clear, heavy, night)
         ates = sorted(r["ate_m"] for r in rows if r["method"] == method and r["sequence"] == "kitti_clip")
         assert clear == f"{np.median(ates):.3f} [{ates[0]:.3f}–{ates[-1]:.3f}]"
+
+
+def test_route_prior_tables_come_from_the_committed_runs():
+    """docs/results.md's route-prior tables: the suite's is table_one of the committed
+    single runs, the KITTI one the medians [min–max] of the committed repeats."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "results.md").read_text()
+    suite = read_results_csv(root / "docs" / "results" / "synthetic_route_prior.csv")
+    for line in table_one(suite, best="MDS+RP").splitlines()[3:]:  # the methods and the improvement row
+        assert line in doc, line
+    kitti = read_results_csv(root / "docs" / "results" / "kitti_clip_route_prior_repeats5.csv")
+    cells = []
+    for seq in ("kitti_clip", "kitti_heavy_rain", "kitti_night_rain"):
+        a = sorted(r["ate_m"] for r in kitti if r["method"] == "MDS+RP" and r["sequence"] == seq)
+        assert len(a) == 5
+        d = 3 if np.median(a) < 1 else 2  # the tables' 3 significant digits
+        cells.append(f"{np.median(a):.{d}f} [{a[0]:.{d}f}–{a[-1]:.{d}f}]")
+    assert f"| MDS+RP | {' | '.join(cells)} |" in doc, cells
