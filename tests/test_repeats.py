@@ -132,3 +132,18 @@ def test_route_prior_tables_come_from_the_committed_runs():
         d = 3 if np.median(a) < 1 else 2  # the tables' 3 significant digits
         cells.append(f"{np.median(a):.{d}f} [{a[0]:.{d}f}–{a[-1]:.{d}f}]")
     assert f"| MDS+RP | {' | '.join(cells)} |" in doc, cells
+
+
+def test_paper_setup_suite_table_comes_from_the_committed_runs():
+    """The paper-setup Table I (README and docs/results.md) is table_one of the committed rows."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / "synthetic_paper_init.csv")
+    assert len(rows) == 20 and len({r["sequence"] for r in rows}) == 5
+    for doc in ("README.md", "docs/results.md"):
+        text = (root / doc).read_text()
+        for line in table_one(rows).splitlines():
+            assert line in text, (doc, line)
