@@ -27,6 +27,7 @@ from data_fixtures import write_kitti_dir
 from jaxloc import geometry as g
 from jaxloc.cli.main import EXIT_MOSTLY_FAILED, main
 from jaxloc.data import SequenceWriter, read_tum
+from jaxloc.outputs import FRAME_COLUMNS
 from jaxloc.slam import write_depth
 from slam_scene import drive, scene_invdepth, textures
 
@@ -334,7 +335,7 @@ def _parse_all(out: pathlib.Path) -> dict[str, int]:
             seen[p.name] = len(t)
         elif p.name == "frames.csv":
             rows = _frames_csv(out)
-            assert len(rows) == N and all(None not in r.values() and len(r) == 16 for r in rows)
+            assert len(rows) == N and all(None not in r.values() and tuple(r) == FRAME_COLUMNS for r in rows)
             seen[p.name] = len(rows)
         elif p.suffix == ".json":
             assert json.loads(p.read_text())["frames"] == N

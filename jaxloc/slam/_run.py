@@ -65,7 +65,7 @@ def sequence_route(seq, grp_cfg, route_path=None, fallback: bool = False, start_
 
     path = route_path if route_path is not None else seq.route_path
     if path is None:
-        msg = "the config uses a route (GRP or route prior) but none was given (--route) or found (route.geojson/.gpx/.json)"
+        msg = "the config uses a route (GRP or route prior) but no route was given (--route) or found (route.geojson/.gpx/.json)"
         if fallback:
             warnings.warn(f"{seq.path}: {msg}; running without it (MDS behaviour)", SequenceWarning, stacklevel=2)
             return None
