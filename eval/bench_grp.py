@@ -8,8 +8,9 @@ runs them (one top-level jit, no jit inside the body). Compile and run time are 
 separately; pass --mds-ms to get the "% of the MDS step" figure against a measured step time.
 
 With ``--route-prior SEQ_DIR`` it measures the route prior's overhead instead, inside the
-real step: MDS (configs/mds.yaml) and MDS+RP (configs/mds_rp.yaml) run the jitted
-``slam.step`` over the same frames of the sequence (its own route), after the same
+real step: MDS (configs/mds.yaml) and MDS+RP (configs/mds_rp.yaml) run the step through
+``slam.run_frames`` with the host-loop driver (the CPU path ``jaxloc run`` takes: the
+keyframe or tracking half chosen on the host) over the same frames of the sequence (its own route), after the same
 warm-up; keyframes and tracked frames are timed apart (a per-kind median, so the two
 methods' different keyframe counts do not enter) and combined with MDS's keyframe
 fraction into the per-frame overhead in % of the MDS step (target ≤ 5 %).
@@ -81,8 +82,6 @@ def make_scan(gparams, hparams, route):
 
 def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
     """MDS vs MDS+RP step times per keyframe and per tracked frame (see the docstring)."""
-    import equinox as eqx
-
     from jaxloc import slam
 
     cfgs = [slam.load_method_config(f"configs/{n}.yaml") for n in ("mds", "mds_rp")]
@@ -96,7 +95,6 @@ def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
         present=jnp.asarray(chunk.valid), gt_pose=jnp.zeros((n, 7), jnp.float32), gt_invdepth=jnp.zeros((n, h8, w8), jnp.float32),
         diff_prev=jnp.asarray(slam.frame_differences(np.asarray(chunk.left), np.asarray(chunk.right), None)),
     )  # fmt: skip
-    step = eqx.filter_jit(slam.step)
     runs = []
     for cfg in cfgs:
         pipe = slam.make_pipeline(cfg, seq.rig)
@@ -106,11 +104,12 @@ def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
         for run in runs:
             cfg, pipe, params, state, t_kf, t_tr = run
             t0 = time.perf_counter()
-            state, o = jax.block_until_ready(step(pipe, params, route, state, f))
+            state, o = slam.run_frames(pipe, params, route, state, jax.tree.map(lambda x: x[None], f), driver="loop")
+            o = jax.block_until_ready(o)
             dt = time.perf_counter() - t0
             run[3] = state
             if k >= warmup:
-                (t_kf if bool(o.is_keyframe) else t_tr).append(dt)
+                (t_kf if bool(o.is_keyframe[0]) else t_tr).append(dt)
     res = {}
     for cfg, _, _, _, t_kf, t_tr in runs:
         res[cfg.name] = (float(np.median(t_kf)) * 1e3, float(np.median(t_tr)) * 1e3, len(t_kf) / frames)
