@@ -121,6 +121,15 @@ def test_ground_heading():
     assert float(g.wrap_angle(jnp.array(3 * np.pi / 2))) == pytest.approx(-np.pi / 2, rel=1e-6)
 
 
+@pytest.mark.parametrize("yaw_deg", [-170.0, -30.0, 0.0, 75.0, 180.0])
+def test_ground_directions_are_the_level_cameras_axes(yaw_deg):
+    # a level camera's optical axis (z) and right axis (x), read off its rotation matrix
+    R = np.asarray(g.SO3.from_y_radians(jnp.deg2rad(yaw_deg)).as_matrix())
+    psi = g.ground_heading(g.SE3.from_rotation(g.SO3.from_y_radians(jnp.deg2rad(yaw_deg))))
+    np.testing.assert_allclose(g.ground_forward(psi), R[[0, 2], 2], atol=1e-6)
+    np.testing.assert_allclose(g.ground_right(psi), R[[0, 2], 0], atol=1e-6)
+
+
 def test_sim3_roundtrip_and_inverse(rng):
     with jax.enable_x64(True):
         S = g.Sim3.from_scale_rotation_translation(2.5, g.SO3.exp(jnp.asarray(rng.normal(0, 1, 3))), jnp.asarray(rng.normal(0, 3, 3)))

@@ -2,7 +2,9 @@
 
 from jaxloc.geometry._camera import Pinhole as Pinhole, StereoRig as StereoRig
 from jaxloc.geometry._ground import (
+    ground_forward as ground_forward,
     ground_heading as ground_heading,
+    ground_right as ground_right,
     ground_xy as ground_xy,
     menger_curvature as menger_curvature,
     wrap_angle as wrap_angle,

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import jaxlie
 from jaxtyping import Array, Float
 
-__all__ = ["ground_xy", "ground_heading", "menger_curvature", "wrap_angle"]
+__all__ = ["ground_xy", "ground_heading", "ground_forward", "ground_right", "menger_curvature", "wrap_angle"]
 
 
 def ground_xy(T_world_cam: jaxlie.SE3) -> Float[Array, "*batch 2"]:
@@ -27,6 +27,17 @@ def ground_heading(T_world_cam: jaxlie.SE3) -> Float[Array, "*batch"]:
     """
     f = T_world_cam.rotation().as_matrix()[..., :, 2]
     return jnp.arctan2(f[..., 0], f[..., 2])
+
+
+def ground_forward(heading: Float[Array, "*batch"]) -> Float[Array, "*batch 2"]:
+    """The unit ground direction ``(x, z)`` of `heading` (:func:`ground_heading`): ``(sin ψ, cos ψ)``."""
+    return jnp.stack([jnp.sin(heading), jnp.cos(heading)], axis=-1)
+
+
+def ground_right(heading: Float[Array, "*batch"]) -> Float[Array, "*batch 2"]:
+    """The unit ground direction to the right of `heading`: the forward one turned by
+    +90° (a right turn), ``(cos ψ, −sin ψ)``."""
+    return jnp.stack([jnp.cos(heading), -jnp.sin(heading)], axis=-1)
 
 
 def wrap_angle(a: Float[Array, "*batch"]) -> Float[Array, "*batch"]:

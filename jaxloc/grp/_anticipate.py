@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import jaxlie
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from jaxloc.geometry import ground_heading, ground_xy, se3_interpolate
+from jaxloc.geometry import ground_heading, ground_right, ground_xy, se3_interpolate
 from jaxloc.grp._config import GrpParams
 from jaxloc.grp._history import KeyframeHistory, history_last
 from jaxloc.grp._match import RouteMatch, match_route
@@ -100,7 +100,7 @@ def anticipate(
     ratio = jnp.clip(1.0 - kappa_m * n, 0.5, 2.0)
     s_target = match.s + distance / ratio
     xy_r, psi_r, _ = route_at(route, s_target)
-    normal = jnp.stack([jnp.cos(psi_r), -jnp.sin(psi_r)])
+    normal = ground_right(psi_r)
     T_grp = pose_on_ground(T_last, xy_r + n * normal, psi_r)
     T_grp = select_pose(params.conservative, se3_interpolate(T_last, T_grp, params.cgrp_factor), T_grp)
 

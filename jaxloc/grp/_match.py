@@ -16,9 +16,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from jaxloc.geometry import wrap_angle
+from jaxloc.geometry import ground_forward, ground_right, wrap_angle
 from jaxloc.grp._config import GrpParams
-from jaxloc.grp._route import Route
+from jaxloc.grp._route import Route, route_at
 
 __all__ = ["RouteMatch", "match_route"]
 
@@ -49,9 +49,21 @@ class RouteMatch(eqx.Module):
     fallback: Bool[Array, ""]
 
 
-def _right(psi):
-    # the ground direction to the right of heading psi: forward (sin, cos) turned by +90°
-    return jnp.stack([jnp.cos(psi), -jnp.sin(psi)], axis=-1)
+def foot_point(route: Route, p_xy: Float[Array, "2"], i: Int[Array, ""]):
+    """The foot point of `p_xy` near route point `i`: its arc length ``s`` on the
+    tangent at `i`, kept between the neighbouring samples, and the interpolated route
+    position, heading and signed lateral offset (m, positive right) there.
+
+    The one refinement both matchers share (:func:`match_route`, and the route prior's
+    :func:`jaxloc.grp.route_fix`): a sample spacing of 0.5 m would otherwise quantise the
+    along-track position by as much.
+    """
+    last = jnp.maximum(route.count - 1, 0)
+    lo = route.s[jnp.maximum(i - 1, 0)]
+    hi = route.s[jnp.minimum(i + 1, last)]
+    s = jnp.clip(route.s[i] + jnp.dot(p_xy - route.points[i], ground_forward(route.heading[i])), lo, hi)
+    foot, psi_s, _ = route_at(route, s)  # s is within the route: plain interpolation
+    return s, foot, psi_s, jnp.dot(p_xy - foot, ground_right(psi_s))
 
 
 def match_route(
@@ -71,25 +83,14 @@ def match_route(
     # the heading filter picks the branch; the nearest point along that branch wins
     near = valid & (jnp.abs(route.s - route.s[i0]) <= params.match_refine_m)
     i = jnp.argmin(jnp.where(near, d2, jnp.inf)).astype(jnp.int32)
-    # foot point on the local tangent, kept between the neighbouring samples
-    last = jnp.maximum(route.count - 1, 0)
-    lo = route.s[jnp.maximum(i - 1, 0)]
-    hi = route.s[jnp.minimum(i + 1, last)]
-    psi_i = route.heading[i]
-    fwd = jnp.stack([jnp.sin(psi_i), jnp.cos(psi_i)])
-    s = jnp.clip(route.s[i] + jnp.dot(p_xy - route.points[i], fwd), lo, hi)
-    # the lateral offset relative to the interpolated foot point
-    r_x = jnp.interp(s, route.s, route.points[:, 0])
-    r_z = jnp.interp(s, route.s, route.points[:, 1])
-    psi_s = jnp.interp(s, route.s, route.heading)
-    lateral = jnp.dot(p_xy - jnp.stack([r_x, r_z]), _right(psi_s))
+    s, _, _, lateral = foot_point(route, p_xy, i)
     return RouteMatch(
         index=i,
         index_heading=i0.astype(jnp.int32),
         s=s,
         distance=jnp.sqrt(d2[i]),
         lateral=lateral,
-        heading_error=wrap_angle(heading - psi_i),
+        heading_error=wrap_angle(heading - route.heading[i]),
         widened=~any_narrow,
         fallback=~any_wide,
     )

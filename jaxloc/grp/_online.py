@@ -30,9 +30,10 @@ import jaxlie
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxloc.config import build_params, param_field, static_field
-from jaxloc.geometry import ground_heading, ground_xy, wrap_angle
+from jaxloc.geometry import ground_heading, ground_right, ground_xy, wrap_angle
 from jaxloc.grp._align import GroundAlignment, align_route
-from jaxloc.grp._route import Route, route_at
+from jaxloc.grp._match import foot_point
+from jaxloc.grp._route import Route
 
 __all__ = [
     "RoutePriorConfig", "RoutePriorParams", "RouteFix", "route_fix", "RouteAlignment", "alignment_init",
@@ -204,16 +205,12 @@ def route_fix(
     i = jnp.argmin(jnp.where(cand, d2, jnp.inf))
     found = jnp.any(cand) & (d2[i] <= params.gate_distance_m**2) & (route.count >= 2)
     last = jnp.maximum(route.count - 1, 0)
-    psi_i = route.heading[i]
-    fwd = jnp.stack([jnp.sin(psi_i), jnp.cos(psi_i)])
-    s = jnp.clip(route.s[i] + jnp.dot(p - route.points[i], fwd), route.s[jnp.maximum(i - 1, 0)], route.s[jnp.minimum(i + 1, last)])
-    foot, psi_s, _ = route_at(route, s)
-    right = jnp.stack([jnp.cos(psi_s), -jnp.sin(psi_s)])
+    s, foot, psi_s, lateral = foot_point(route, p, i)
     return RouteFix(
         foot=foot,
         heading=psi_s,
         s=s,
-        lateral=jnp.dot(p - foot, right),
+        lateral=lateral,
         heading_error=wrap_angle(heading - psi_s),
         found=found,
         at_end=s >= route.s[last] - params.end_margin_m,
@@ -348,7 +345,7 @@ def _fit(params: RoutePriorParams, route: Route, state: RouteAlignment) -> Route
         # errors at consecutive keyframes are one drift, not independent, and a fit that
         # trusted them all would follow the drift the prior is there to remove
         w = w * jnp.minimum(1.0, params.align_effective_points / jnp.maximum(jnp.sum(w > 0), 1))
-        right = jnp.stack([jnp.cos(fix.heading), -jnp.sin(fix.heading)], -1)
+        right = ground_right(fix.heading)
         v = fix.foot - (route.points[0] + x[1:3])  # from the moved pivot
         # the route moved by (dθ about the pivot, shift d, scale ds) moves the foot point by
         # dθ·(v_z, −v_x) + d + ds·v; the lateral offset falls by its right component

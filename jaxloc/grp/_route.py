@@ -13,6 +13,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
+from jaxloc.geometry import ground_forward
 
 __all__ = ["Route", "prepare_route", "densify", "smooth", "route_headings", "route_at"]
 
@@ -157,5 +158,5 @@ def route_at(route: Route, s_query: Float[ArrayLike, ""]) -> tuple[Float[Array, 
     kappa = jnp.interp(s_in, route.s, route.curvature)
     beyond = jnp.maximum(s_query - s_end, 0.0)
     psi_end = route.heading[-1]
-    p = jnp.stack([x + beyond * jnp.sin(psi_end), z + beyond * jnp.cos(psi_end)])
+    p = jnp.stack([x, z]) + beyond * ground_forward(psi_end)
     return p, psi, jnp.where(beyond > 0, 0.0, kappa)

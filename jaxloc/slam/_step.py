@@ -35,7 +35,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from jaxloc import ba, grp, heuristics
-from jaxloc.geometry import StereoRig, ground_heading, ground_xy, pixel_grid, reproject
+from jaxloc.geometry import StereoRig, ground_forward, ground_heading, ground_right, ground_xy, pixel_grid, reproject
 from jaxloc.slam._buffer import KeyframeBuffer, buffer_init, buffer_insert, buffer_remove, last_slot, window_edges
 from jaxloc.slam._config import FrontendConfig, MethodParams
 from jaxloc.slam._source import CorrespondenceSource, FrameData
@@ -220,7 +220,7 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     """
     rp = params.route_prior
     fix = jax.vmap(lambda p, h: grp.route_fix(rp, route, p, h))(ground_xy(T), ground_heading(T))
-    right = jnp.stack([jnp.cos(fix.heading), -jnp.sin(fix.heading)], -1)
+    right = ground_right(fix.heading)
     e_lat = (fix.lateral - align.offset) / rp.sigma_lateral_m
     e_head = fix.heading_error / rp.sigma_heading_rad
     info = grp.confidence_scale(rp, confidence, params.heuristics.confidence_low, params.heuristics.confidence_high)
@@ -235,7 +235,7 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     def weight(e, sigma):
         return jnp.where(on, jnp.sqrt(info * agree * ba.robust_weight(e, rp.robust_scale, pipe.prior.robust)) / sigma, 0.0)
 
-    tangent = jnp.stack([jnp.sin(fix.heading), jnp.cos(fix.heading)], -1)
+    tangent = ground_forward(fix.heading)
     held = jnp.array([1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_RAD, 1 / _HELD_RAD, 1 / _HELD_RAD], T.wxyz_xyz.dtype)
     w_anchor = None
     if anchor is not None:
