@@ -11,6 +11,13 @@ import pytest
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# One persistent XLA cache for the whole session, its worker processes and the `jaxloc`
+# subprocesses the tests start (set before JAX is imported, so every compile sees it):
+# many test files compile the same oracle step, and each compile is 10-40 s on 2 cores.
+# A cache entry is keyed by the lowered program, so a hit is the same executable.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".cache" / "jax-tests"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 << 30))  # bounded: reads and writes take a file lock
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
@@ -34,7 +41,6 @@ def x64():
 @pytest.fixture
 def rng(request) -> np.random.Generator:
     """A NumPy generator seeded from the test's name (printed on failure)."""
-    seed = abs(hash(request.node.nodeid)) % (2**31)
     seed = sum(map(ord, request.node.nodeid)) % (2**31)  # stable across runs (hash() is salted)
     print(f"seed={seed}")
     return np.random.default_rng(seed)

@@ -370,9 +370,8 @@ def test_sigkill_at_any_moment_leaves_only_complete_files(seq, tmp_path):
     cfg = str(_config(tmp_path))
     argv = [sys.executable, "-m", "jaxloc", "run", str(seq), "--config", cfg, "--no-progress"]
     # the six processes share their compiled steps through JAX's persistent cache (the
-    # first one fills it), so the five killed runs do not each compile for ~10 s
-    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")  # fmt: skip
+    # session's, tests/conftest.py), so the five killed runs do not each compile for ~30 s
+    env = dict(os.environ)
     full = tmp_path / "full"
     proc = subprocess.Popen([*argv, "--out", str(full)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     assert _wait_for(full / "trajectory.tum.partial", proc)

@@ -14,6 +14,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from jaxloc._compile_cache import enable_compile_cache
 from jaxloc.errors import JaxlocError
 
 # Subcommand name -> module. Order is the order of `jaxloc --help`.
@@ -71,6 +72,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
+    enable_compile_cache()  # a second run of the same config loads its steps, not compiles them
     try:
         code = modules[args.command].run(args)
     except JaxlocError as e:
