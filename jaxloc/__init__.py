@@ -8,4 +8,4 @@ Subpackages (docs/design.md): ``geometry``, ``image``, ``data``, ``classical``, 
 __version__ = "0.1.0"
 
 from jaxloc.errors import JaxlocError as JaxlocError
-from jaxloc._compile_cache import enable_compile_cache as enable_compile_cache
+from jaxloc.compile_cache import enable_compile_cache as enable_compile_cache

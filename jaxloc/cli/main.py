@@ -14,7 +14,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from jaxloc._compile_cache import enable_compile_cache
+from jaxloc.compile_cache import enable_compile_cache
 from jaxloc.errors import JaxlocError
 
 # Subcommand name -> module. Order is the order of `jaxloc --help`.
