@@ -9,12 +9,17 @@
    encoder (features + context of a stereo pair), correlation pyramid (one edge),
    update (one iteration, one edge), motion-only BA (tracking), windowed BA (K
    keyframes, 2 LM updates), bookkeeping (the rest of a frame, by difference).
+5. **Compile cache** — `jaxloc run` of configs/mds.yaml twice, each in a fresh process,
+   on `--compile-seq` (default ../shared/data/kitti_clip) with an empty persistent cache
+   (jaxloc/compile_cache.py): the first run's compile time against the second's, both as
+   metrics.json reports them (tracing, lowering and compiling or loading, measured).
 4. **Memory** — peak RSS of a run over `--rss-frames` (default 1000 and 4000) frames of an
    analytic-world sequence, each in a fresh subprocess; the ratio must be ≤ 1.05 (the
    state is fixed-size and frames stream: memory is O(1) in sequence length).
 
     .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
         [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
+        [--compile-only [--compile-seq DIR]]
 
 ``--rss-only`` runs part 4 alone (the learned source's 5 000 frames take hours on CPU;
 the speed parts are not needed for the memory figure).
@@ -145,6 +150,8 @@ def main() -> None:
     ap.add_argument("--rss-frames", type=int, nargs=2, default=[1000, 4000])
     ap.add_argument("--skip-rss", action="store_true")
     ap.add_argument("--skip-profile", action="store_true")
+    ap.add_argument("--compile-only", action="store_true", help="only the compile-cache part (5)")
+    ap.add_argument("--compile-seq", default=str(ROOT.parent / "shared" / "data" / "kitti_clip"))
     ap.add_argument("--rss-only", action="store_true", help="only the peak-RSS part (4), for either source")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
@@ -159,6 +166,13 @@ def main() -> None:
     h, w = args.height, args.width
     report = {"device": jax.devices()[0].device_kind, "platform": platform.platform(), "jax": jax.__version__,
               "cpu_count": os.cpu_count(), "source": args.source, "resolution": [h, w]}  # fmt: skip
+    if args.compile_only:
+        for k in ("source", "resolution"):  # the shipped config's, not the arguments'
+            report.pop(k)
+        report.update(config="configs/mds.yaml", sequence=args.compile_seq)
+        _compile(args, report)
+        print(json.dumps(report))
+        return
     if not args.rss_only:
         seq_dir = _analytic_sequence(cache / f"analytic_{h}x{w}_{args.frames + 32}", args.frames + 32, h, w)
         _speed(args, seq_dir, report)
@@ -205,6 +219,22 @@ def _speed(args, seq_dir: pathlib.Path, report: dict) -> None:
         for k, v in prof.items():
             print(f"  {k:16s} {v:8.2f}")
         report["profile_ms"] = prof
+
+
+def _compile(args, report: dict) -> None:
+    """Part 5: compile time of a first and a second `jaxloc run` of the same config."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, JAXLOC_CACHE_DIR=os.path.join(tmp, "cache"))
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        for k in ("first", "second"):
+            out = os.path.join(tmp, k)
+            cmd = [sys.executable, "-m", "jaxloc", "run", args.compile_seq, "--config", str(ROOT / "configs" / "mds.yaml"),
+                   "--no-progress", "--out", out]  # fmt: skip
+            subprocess.run(cmd, check=True, env=env, capture_output=True)
+            m = json.loads(pathlib.Path(out, "metrics.json").read_text())
+            report[f"compile_s_{k}_run"] = m["compile_s"]
+            report[f"ms_per_frame_{k}_run"] = m["ms_per_frame"]
+            print(f"{k} run: compile {m['compile_s']:.1f} s, {m['ms_per_frame']:.1f} ms/frame, ATE {m['ate_m']:.4f} m")
 
 
 def _rss(args, cache: pathlib.Path, report: dict) -> None:

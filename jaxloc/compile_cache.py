@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import os
 import pathlib
+import threading
 
-__all__ = ["enable_compile_cache", "default_cache_dir"]
+__all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock"]
 
-# executables that took less than this to compile are not written: the step's
-# programs take seconds, the many small helpers (a reduction, a slice) milliseconds, and
-# writing those costs more file-system time than it saves
-_MIN_COMPILE_S = 0.5
+# every executable is written, the small ones too: a run of configs/mds.yaml on
+# kitti_clip compiles 2 large programs and ~90 small ones (eager array ops on the host
+# side); read back, the small ones cost 3.0 s instead of 5.8 s of compiling
+_MIN_COMPILE_S = 0.0
 # 2 GiB: one config's step at 96×320 is ~5–20 MB of executable; a bound makes JAX
 # evict least-recently-used entries and, with it, take a file lock around reads and writes
 _MAX_BYTES = 2 << 30
@@ -55,3 +56,51 @@ def enable_compile_cache(path: str | os.PathLike | None = None) -> pathlib.Path 
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_compilation_cache_max_size", _MAX_BYTES)
     return folder
+
+
+# JAX reports each program's tracing, lowering and backend compile (or cache load)
+# through jax.monitoring; these three add up to what a first call costs beyond running
+_COMPILE_EVENTS = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/backend_compile_duration",
+)
+_open: list[CompileClock] = []
+_lock = threading.Lock()
+_registered = False
+
+
+def _listener(event: str, duration: float, **_) -> None:
+    if event in _COMPILE_EVENTS:
+        with _lock:
+            for clock in _open:
+                clock.seconds += duration
+
+
+class CompileClock:
+    """Seconds this process spends tracing, lowering and compiling XLA programs (or
+    loading them from the cache) while the clock is open: the compile time of a run,
+    measured rather than estimated from the first chunk's excess.
+
+        with CompileClock() as clock:
+            ...
+        clock.seconds
+    """
+
+    def __init__(self):
+        self.seconds = 0.0
+
+    def __enter__(self) -> CompileClock:
+        global _registered
+        import jax
+
+        with _lock:
+            if not _registered:
+                jax.monitoring.register_event_duration_secs_listener(_listener)
+                _registered = True
+            _open.append(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        with _lock:
+            _open.remove(self)

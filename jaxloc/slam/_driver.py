@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
+from jaxloc.compile_cache import CompileClock
 from jaxloc.config import role_items
 from jaxloc.errors import JaxlocError
 from jaxloc.geometry import StereoRig
@@ -277,8 +278,8 @@ def run_batch(
     states: list[State] = []
     times: list[np.ndarray] = []
     outs: list[list[dict[str, np.ndarray]]] = [[] for _ in range(b)]
-    first_s: list[float | None] = [None] * b
-    later: list[list[float]] = [[] for _ in range(b)]
+    total_s = [0.0] * b
+    compile_s = [0.0] * b
     done = 0
     prev = None
     per_frame = resolve_driver(cfg.driver) == "loop" and (on_chunk is not None or (progress is not None and b == 1))
@@ -303,13 +304,11 @@ def run_batch(
                         progress(base + int(np.sum(chunk.valid[: k + 1])))
 
             tr = time.perf_counter()
-            states[i], out = run_frames(pipe, params[i], route, states[i], frames, cfg.driver, on_frame=on_frame)
-            o = outputs_to_numpy(out)  # blocks until the chunk is done
-            dt = time.perf_counter() - tr
-            if first_s[i] is None:
-                first_s[i] = dt
-            else:
-                later[i].append(dt)
+            with CompileClock() as clock:
+                states[i], out = run_frames(pipe, params[i], route, states[i], frames, cfg.driver, on_frame=on_frame)
+                o = outputs_to_numpy(out)  # blocks until the chunk is done
+            total_s[i] += time.perf_counter() - tr
+            compile_s[i] += clock.seconds
             o = {k: v[keep] for k, v in o.items()}
             outs[i].append(o)
             if on_chunk is not None and not per_frame:
@@ -322,10 +321,9 @@ def run_batch(
     t_all = np.concatenate(times)
     results = []
     for i in range(b):
-        # The first call compiles (unless cached); its run time is estimated by the others.
-        per_chunk = float(np.mean(later[i])) if later[i] else 0.0
-        compile_s = max(first_s[i] - per_chunk, 0.0) if later[i] else first_s[i]
-        run_s = (first_s[i] - compile_s) + float(np.sum(later[i]))
+        # compile: tracing, lowering and compiling (or loading) as JAX reports them; the
+        # rest of the time in the step is the run's
+        run_s = max(total_s[i] - compile_s[i], 0.0)
         outputs = {k: np.concatenate([o[k] for o in outs[i]]) for k in outs[i][0]}
-        results.append(RunResult(t_all, outputs, compile_s, run_s, states[i]))
+        results.append(RunResult(t_all, outputs, compile_s[i], run_s, states[i]))
     return results
