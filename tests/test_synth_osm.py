@@ -101,3 +101,24 @@ def test_synth_writes_map_and_routed_route(tmp_path):
     from jaxloc.grp import read_route_latlon
 
     np.testing.assert_allclose(read_route_latlon(tmp_path / "r.gpx")[:, ::-1], coords, atol=1e-7)  # GeoJSON keeps 8 decimals
+
+
+def test_a_suite_sequence_can_take_the_routed_route(tmp_path):
+    """`route_source: routed` in a suite renders the drive with the routed route; a
+    sequence without it keeps the folder name it had before the field existed (the
+    sha1 of its other fields), so cached renders stay valid."""
+    import hashlib
+
+    from jaxloc.config import config_to_dict
+    from jaxloc.evaluate import SuiteSequence, ensure_sequence
+
+    kw = dict(name="s", preset="clear", frames=2, seed=2, height=48, width=160)
+    plain, routed = SuiteSequence(**kw), SuiteSequence(**kw, route_source="routed")
+    old = {k: v for k, v in config_to_dict(plain).items() if k not in ("name", "path", "route_source")}
+    name = f"s-{hashlib.sha1(json.dumps(old, sort_keys=True).encode()).hexdigest()[:10]}"
+    a = ensure_sequence(plain, ROOT, tmp_path)
+    b = ensure_sequence(routed, ROOT, tmp_path)
+    assert a.name == name and b.name != name
+    kinds = [json.loads((d / "route.geojson").read_text())["features"][0]["properties"]["kind"] for d in (a, b)]
+    assert kinds[0] == "road centreline" and kinds[1].startswith("shortest drivable route on map.osm")
+    assert (a / "image_0" / "000001.png").read_bytes() == (b / "image_0" / "000001.png").read_bytes()

@@ -37,7 +37,9 @@ __all__ = ["SuiteSequence", "Suite", "load_suite", "default_cache_dir", "ensure_
 class SuiteSequence:
     """One sequence of a suite: `path` (an existing folder) or a synthetic `preset`
     rendered with `frames`, `seed`, `height` × `width` (0 = the synth config's),
-    `route_variant`, `moving_objects` and SynthConfig overrides `set`."""
+    `route_variant`, `route_source` (the route file: the drive's road centreline, or
+    ``routed``: `jaxloc route` on the city's ``map.osm`` from start to goal),
+    `moving_objects` and SynthConfig overrides `set`."""
 
     name: str = ""
     path: str = ""
@@ -47,6 +49,7 @@ class SuiteSequence:
     height: int = 0
     width: int = 0
     route_variant: Literal["main", "alt"] = "main"
+    route_source: Literal["centreline", "routed"] = "centreline"
     moving_objects: bool = True
     set: tuple[str, ...] = ()
 
@@ -105,6 +108,8 @@ def default_cache_dir() -> pathlib.Path:
 
 def _spec_hash(s: SuiteSequence) -> str:
     spec = {k: v for k, v in config_to_dict(s).items() if k not in ("name", "path")}
+    if spec.get("route_source") == "centreline":  # the default: folders rendered before the field keep their names
+        del spec["route_source"]
     return hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
 
 
@@ -137,7 +142,7 @@ def ensure_sequence(s: SuiteSequence, base: pathlib.Path, cache_dir: pathlib.Pat
     if tmp.exists():
         shutil.rmtree(tmp)
     print(f"jaxloc: rendering suite sequence {s.name!r} ({s.preset}, {s.frames} frames) into {out}", file=sys.stderr)
-    write_synth_sequence(tmp, cfg, s.preset, s.frames, s.seed, route_variant=s.route_variant, progress=progress)
+    write_synth_sequence(tmp, cfg, s.preset, s.frames, s.seed, route_variant=s.route_variant, route_source=s.route_source, progress=progress)
     (tmp / ".complete").write_text(json.dumps(config_to_dict(s)) + "\n")
     if out.exists():
         shutil.rmtree(out)
