@@ -74,3 +74,33 @@ def textures(n: int, h: int, w: int, seed: int = 0) -> tuple[np.ndarray, np.ndar
     """Random images (the oracle ignores them; they only have to look like frames)."""
     rng = np.random.default_rng(seed)
     return rng.uniform(0.1, 0.9, (n, h, w)).astype(np.float32), rng.uniform(0.1, 0.9, (n, h, w)).astype(np.float32)
+
+
+# The oracle method the CLI tests run on this world: thresholds in 1/8 px of the working
+# image, one tracking round, the GRP prediction used at every keyframe when it is on.
+ORACLE_FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3, "flow_ref_width": 0.0, "track_rounds": 1, "prediction_init": "always"}
+
+
+def write_oracle_config(tmp, name: str, height: int, width: int, grp: bool = False, threshold: float = 0.6, **extra):
+    """`tmp/<name>.yaml`: the oracle source at `height` × `width`, chunks of 20, the GRP
+    on or off, heuristics off with a fixed keyframe threshold; `extra` sets top-level
+    fields. Tests that write the same config share its compiled step (the persistent
+    cache of tests/conftest.py)."""
+    import pathlib
+
+    import yaml
+
+    cfg = {
+        "name": name,
+        "source": "oracle",
+        "height": height,
+        "width": width,
+        "chunk": 20,
+        "frontend": dict(ORACLE_FRONTEND),
+        "grp": {"enabled": grp},
+        "heuristics": {"enabled": False, "fixed_threshold": threshold},
+    }
+    cfg.update(extra)
+    p = pathlib.Path(tmp) / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p

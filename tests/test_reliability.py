@@ -29,29 +29,14 @@ from jaxloc.cli.main import EXIT_MOSTLY_FAILED, main
 from jaxloc.data import SequenceWriter, read_tum
 from jaxloc.outputs import FRAME_COLUMNS
 from jaxloc.slam import write_depth
-from slam_scene import drive, scene_invdepth, textures
+from slam_scene import drive, scene_invdepth, textures, write_oracle_config
 
 H, W, N, FPS = 64, 192, 40, 16.0
-# the thresholds in 1/8 px of the working image, one tracking round, GRP start always
-FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3, "flow_ref_width": 0.0, "track_rounds": 1, "prediction_init": "always"}
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def _config(tmp: pathlib.Path, name: str = "MDS", **extra) -> pathlib.Path:
-    cfg = {
-        "name": name,
-        "source": "oracle",
-        "height": H,
-        "width": W,
-        "chunk": 20,
-        "frontend": dict(FRONTEND),
-        "grp": {"enabled": False},
-        "heuristics": {"enabled": False, "fixed_threshold": 0.6},
-    }
-    cfg.update(extra)
-    p = tmp / f"{name}.yaml"
-    p.write_text(yaml.safe_dump(cfg))
-    return p
+    return write_oracle_config(tmp, name, H, W, **extra)
 
 
 def write_drive(out: pathlib.Path, n: int = N, freeze: range | None = None, white: bool = False) -> pathlib.Path:
@@ -490,7 +475,7 @@ def _case_unknown_config_key(tmp, seq):
 
 
 def _case_grp_without_route(tmp, seq):
-    return ["run", str(seq), "--config", str(_config(tmp, grp={"enabled": True}))], seq, "no route"
+    return ["run", str(seq), "--config", str(_config(tmp, grp=True))], seq, "no route"
 
 
 def _case_bad_latlon(tmp, seq):

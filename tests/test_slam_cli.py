@@ -15,7 +15,6 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 import pytest
-import yaml
 
 from jaxloc import geometry as g
 from jaxloc.cli.main import main
@@ -23,30 +22,14 @@ from jaxloc.data import SequenceWriter, read_tum
 from jaxloc.grp import LocalProjection
 from jaxloc.slam import write_depth
 
-from slam_scene import drive, scene_invdepth, textures
+from slam_scene import drive, scene_invdepth, textures, write_oracle_config
 
 H, W, N, FPS = 64, 192, 60, 16.0
 ORIGIN = (51.7520, -1.2577)
 
-# the thresholds in 1/8 px of the working image, one tracking round, GRP start always
-FRONTEND = {"buffer_size": 5, "cull_threshold": 0.3, "flow_ref_width": 0.0, "track_rounds": 1, "prediction_init": "always"}
-
 
 def _config(tmp: pathlib.Path, name: str, grp: bool, threshold: float = 0.6, **extra) -> pathlib.Path:
-    cfg = {
-        "name": name,
-        "source": "oracle",
-        "height": H,
-        "width": W,
-        "chunk": 20,
-        "frontend": FRONTEND,
-        "grp": {"enabled": grp},
-        "heuristics": {"enabled": False, "fixed_threshold": threshold},
-    }
-    cfg.update(extra)
-    p = tmp / f"{name}.yaml"
-    p.write_text(yaml.safe_dump(cfg))
-    return p
+    return write_oracle_config(tmp, name, H, W, grp, threshold, **extra)
 
 
 def _route_geojson(poses, offset_m: float = 1.5) -> dict:
