@@ -147,3 +147,25 @@ def test_paper_setup_suite_table_comes_from_the_committed_runs():
         text = (root / doc).read_text()
         for line in table_one(rows).splitlines():
             assert line in text, (doc, line)
+
+
+def test_routed_suite_table_comes_from_the_committed_runs():
+    """Table I on the routed suite (README and docs/results.md) is table_one of the
+    committed rows, with both improvement rows (the paper's method and the route prior)."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / "synthetic_routed.csv")
+    assert len(rows) == 15 and len({r["sequence"] for r in rows}) == 5
+    assert all(r["sequence_path"].rsplit("/", 1)[-1].startswith(r["sequence"] + "-") for r in rows)
+    # MDS reads no route: the same scores as on the centreline suite
+    centreline = read_results_csv(root / "docs" / "results" / "synthetic_route_prior.csv")
+    mds = lambda rs: {r["sequence"]: r["ate_m"] for r in rs if r["method"] == "MDS"}  # noqa: E731
+    assert mds(rows) == mds(centreline) and len(mds(rows)) == 5
+    lines = table_one(rows).splitlines() + table_one(rows, best="MDS+RP+H").splitlines()[-1:]
+    for doc in ("README.md", "docs/results.md"):
+        text = (root / doc).read_text()
+        for line in lines:
+            assert line in text, (doc, line)
