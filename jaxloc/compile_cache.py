@@ -11,8 +11,9 @@ lowering the step (the key is computed from the lowered program).
 The cache is on for every ``jaxloc`` command that compiles, under
 ``$JAXLOC_CACHE_DIR/xla`` (default ``~/.cache/jaxloc/xla``), bounded in size with a file
 lock, so concurrent processes (``jaxloc eval`` workers, a sweep beside a run) share it
-safely. ``JAXLOC_COMPILE_CACHE=0`` turns it off; a ``JAX_COMPILATION_CACHE_DIR`` already
-set in the environment wins over the default folder.
+safely. ``JAXLOC_COMPILE_CACHE=0`` turns it off; JAX's own ``JAX_COMPILATION_CACHE_DIR``,
+``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS`` and ``JAX_COMPILATION_CACHE_MAX_SIZE``,
+where set, win over the defaults here.
 """
 
 from __future__ import annotations
@@ -52,9 +53,13 @@ def enable_compile_cache(path: str | os.PathLike | None = None) -> pathlib.Path 
     except OSError:
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", _MIN_COMPILE_S)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    jax.config.update("jax_compilation_cache_max_size", _MAX_BYTES)
+    # JAX's own variables, where set, win (the test session writes only programs over
+    # 0.5 s: it compiles thousands of small ones, and every write under the size bound
+    # scans the folder)
+    env = os.environ.get
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(env("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS") or _MIN_COMPILE_S))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(env("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES") or 0))
+    jax.config.update("jax_compilation_cache_max_size", int(env("JAX_COMPILATION_CACHE_MAX_SIZE") or _MAX_BYTES))
     return folder
 
 

@@ -173,7 +173,7 @@ def test_suite_renders_once_and_caches(tmp_path, monkeypatch):
 
     calls = []
 
-    def fake_render(out, cfg, preset, n, seed, route_variant="main", progress=False):
+    def fake_render(out, cfg, preset, n, seed, route_variant="main", route_source="centreline", progress=False):
         calls.append((preset, n, seed, route_variant, cfg.camera.height, cfg.traffic.lead_vehicle_prob))
         pathlib.Path(out).mkdir(parents=True)
         (pathlib.Path(out) / "meta.json").write_text("{}")
