@@ -13,6 +13,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
+
 from jaxloc.geometry import ground_forward
 
 __all__ = ["Route", "prepare_route", "densify", "smooth", "route_headings", "route_at"]
