@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import jax.numpy as jnp
@@ -116,3 +118,27 @@ def test_bank_batches_and_warm_starts(tmp_path):
     assert fitted >= 1
     val = jn.validation_pairs(d, 2, "clear")  # from the held-out clip
     assert len(val) == 2 and val[0].flow.shape == (48, 160, 2)
+
+
+def test_resume_accepts_fields_added_since_at_their_defaults_and_refuses_changes(tmp_path):
+    """A run resumes when its checkpoint's config lacks a field that was added later (read
+    back, it takes the default: the same config), and refuses a changed value."""
+    import json
+
+    from jaxloc.errors import JaxlocError
+
+    cfg = jn.TrainConfig(seed=1, steps=2, batch=1, iters=1, warmup=1, val_every=1000, val_pairs=1, net=TINY,
+                         data=jn.DataConfig(height=32, width=64, max_disparity=8.0, max_motion=6.0, max_objects=1))  # fmt: skip
+    jn.train(cfg, tmp_path / "r", progress=False)
+    ck = tmp_path / "r" / "checkpoint.json"
+    saved = json.loads(ck.read_text())
+    del saved["config"]["ba"]["photo_weights"]  # as written before the field existed
+    ck.write_text(json.dumps(saved))
+    more = dataclasses.replace(cfg, steps=3)
+    with pytest.raises(JaxlocError, match="different config"):
+        jn.train(more, tmp_path / "r", resume=True, progress=False)
+    saved["config"]["steps"] = 3
+    ck.write_text(json.dumps(saved))
+    assert jn.train(more, tmp_path / "r", resume=True, progress=False) is not None
+    with pytest.raises(JaxlocError, match="different config"):
+        jn.train(dataclasses.replace(more, lr=1.0), tmp_path / "r", resume=True, progress=False)

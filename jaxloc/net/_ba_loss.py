@@ -33,6 +33,7 @@ from jaxloc import ba
 from jaxloc.geometry import Pinhole, pixel_grid, reproject
 from jaxloc.net._config import DOWNSAMPLE
 from jaxloc.net._model import CorrespondenceNet, coords_grid
+from jaxloc.net._photo import photo_losses
 
 __all__ = ["Windows", "window_graph", "ba_losses", "BA_LOSS_WEIGHTS"]
 
@@ -97,7 +98,7 @@ def _geodesic(T_gt: jaxlie.SE3, T_est: jaxlie.SE3, ii, jj) -> tuple[Float[Array,
     return jnp.sqrt((tau[:, :3] ** 2).sum(-1) + 1e-12), jnp.sqrt((tau[:, 3:] ** 2).sum(-1) + 1e-12)
 
 
-def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int, gamma: float, ba_iters: int, weights):
+def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int, gamma: float, ba_iters: int, weights, photo_weights):
     F, H, W = win.left.shape
     h, w = H // DOWNSAMPLE, W // DOWNSAMPLE
     fm = model.encode_features(jnp.concatenate([win.left, win.right], 0))
@@ -118,6 +119,9 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
     temporal = ~st
     w_pose, w_res, w_flow = weights
     total = jnp.zeros((), win.left.dtype)
+    use_photo = any(w > 0 for w in photo_weights)  # static: the warps are not traced when off
+    cam_full = Pinhole(fx, fy, cx, cy)
+    photo = {}
     target = _induced(cam, win.baseline, T, rho, ii, jj, st)
     for k in range(n_iters):
         c1 = jax.lax.stop_gradient(_induced(cam, win.baseline, T, rho, ii, jj, st))
@@ -133,7 +137,11 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
         l_res = jnp.minimum(jnp.linalg.norm(target - est, axis=-1), _CLAMP).mean()
         e_flow = jnp.minimum(jnp.sqrt(((est - gt_coords) ** 2).sum(-1) + 1e-12), _CLAMP)
         l_flow = (e_flow * flow_mask).sum() / jnp.maximum(flow_mask.sum(), 1.0)
-        total = total + gamma ** (n_iters - 1 - k) * (w_pose * l_pose + w_res * l_res + w_flow * l_flow)
+        loss_k = w_pose * l_pose + w_res * l_res + w_flow * l_flow
+        if use_photo:
+            photo = photo_losses(win.left, win.right, cam_full, win.baseline, res.poses, res.invdepth, out.confidence, ii, jj, st)
+            loss_k = loss_k + sum(wk * photo[name] for wk, name in zip(photo_weights, ("photo", "stereo", "smooth", "conf")))
+        total = total + gamma ** (n_iters - 1 - k) * loss_k
         T = jax.tree.map(jax.lax.stop_gradient, res.poses)
         rho = jax.lax.stop_gradient(res.invdepth)
     e0_t, e0_r = _geodesic(T_gt, jaxlie.SE3(win.T_init), ii, jj)
@@ -148,6 +156,7 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
         "ba_pose_t0": (e0_t * temporal).sum() / temporal.sum(),
         "ba_residual": l_res,
         "ba_flow": l_flow,
+        **{f"ba_{name}": v for name, v in photo.items()},
     }
     return total, metrics
 
@@ -161,18 +170,21 @@ def ba_losses(
     gamma: float = 0.8,
     ba_iters: int = 2,
     weights: tuple[float, float, float] = BA_LOSS_WEIGHTS,
+    photo_weights: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
 ) -> tuple[Float[Array, ""], dict[str, Float[Array, ""]]]:
     """Pose, residual and induced-flow losses through BA, averaged over the B windows.
 
     `n_frames_radius`: temporal edges span at most this many frames; `n_iters` update
     iterations, each followed by `ba_iters` Gauss–Newton steps; `weights` of (pose,
-    residual, flow). Returns ``(loss, metrics)``; ``ba_pose_t`` (m) / ``ba_pose_r``
+    residual, flow); `photo_weights` of the label-free (photometric, stereo, smoothness,
+    confidence) losses of each iteration's BA solution (:func:`jaxloc.net._photo.photo_losses`,
+    metrics ``ba_photo`` … when on). Returns ``(loss, metrics)``; ``ba_pose_t`` (m) / ``ba_pose_r``
     (rad) are the final relative-pose errors, ``ba_pose_t0`` that of the start, and
     ``ba_length`` / ``ba_length_gt`` the summed estimated / true temporal edge lengths (m).
     """
     F = windows.left.shape[1]
     ii, jj, st = (jnp.asarray(a) for a in window_graph(F, n_frames_radius))
-    loss, metrics = jax.vmap(lambda win: _one_window(model, win, ii, jj, st, n_iters, gamma, ba_iters, weights))(windows)
+    loss, metrics = jax.vmap(lambda win: _one_window(model, win, ii, jj, st, n_iters, gamma, ba_iters, weights, photo_weights))(windows)
     return loss.mean(), {k: v.mean() for k, v in metrics.items()}
 
 

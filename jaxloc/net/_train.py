@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxloc.config import config_to_dict, dump_config
+from jaxloc.config import config_from_dict, config_to_dict, dump_config
 from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_bytes, atomic_write_text
 from jaxloc.net._config import NetConfig
@@ -68,7 +68,10 @@ class DataConfig:
       plus N(0, 0.25) px per block (all at 1/8). Without overshooting pairs the network
       learns to correct flows that fall short but not ones that go too far, and a VO
       started from a constant-velocity prediction then runs away.
-    - `height`, `width`: image size (multiples of 8). `stereo_fraction`: share of
+    - `height`, `width`: image size (multiples of 8). Bank clips stored larger are
+      drawn as random crops of this size (:class:`jaxloc.synth.ClipBank`): a real bank
+      made at 192×640 and drawn at 96×320 trains the doubled resolution's motions and
+      texture scale at the cost of the working one. `stereo_fraction`: share of
       left→right pairs (the rest are temporal). `presets` / `preset_weights`: weather.
     - `max_disparity`, `max_motion` (px), `max_objects`: ranges of the procedural pairs.
     - `step_fraction_min`: per pair, each iteration adopts a random fraction in
@@ -121,6 +124,11 @@ class BALossConfig:
       clip frames); `radius`: temporal edges span at most this many frames.
     - `iters`: update iterations, each followed by `ba_iters` Gauss–Newton steps.
     - `loss_weights`: (pose, residual, flow) — DROID's (10, 0.01, 0.05).
+    - `photo_weights`: (photometric, stereo, smoothness, confidence) — the label-free
+      losses of the BA's solution (:mod:`jaxloc.net._photo`: SSIM + L1 with the minimum
+      over sources and auto-masking, left–right on the stereo edge, edge-aware
+      smoothness, the confidence's ``c·e − λ log c``); all 0 = off. With `loss_weights`
+      (0, r, 0) the window's losses need no labels at all.
     - Where BA starts: the truth's motion from frame 0 scaled by U(`speed_scale`), plus
       N(0, `trans_sigma`) m and N(0, `rot_sigma`) rad per axis; inverse depth constant
       (the median of the window's ground truth).
@@ -136,6 +144,7 @@ class BALossConfig:
     iters: int = 3
     ba_iters: int = 2
     loss_weights: tuple[float, float, float] = (10.0, 0.01, 0.05)
+    photo_weights: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     speed_scale: tuple[float, float] = (0.6, 1.4)
     trans_sigma: float = 0.1
     rot_sigma: float = 0.01
@@ -143,6 +152,8 @@ class BALossConfig:
     val_pose_weight: float = 10.0
 
     def __post_init__(self):
+        if any(w < 0 for w in self.photo_weights):
+            raise ValueError(f"ba.photo_weights must be >= 0, got {self.photo_weights}")
         if self.weight < 0 or self.windows < 1 or self.frames < 2 or self.radius < 1 or self.iters < 1 or self.ba_iters < 1:
             raise ValueError("ba: weight >= 0, windows >= 1, frames >= 2, radius >= 1, iters >= 1, ba_iters >= 1 required")
 
@@ -199,7 +210,7 @@ def _bank(d: DataConfig, split: str, real: bool = False):
         if n <= n_val:
             raise JaxlocError(root, f"bank has {n} clips, not more than the {n_val} held out for validation")
         cut = n - n_val
-        _BANKS[key] = ClipBank(root, indices=range(cut) if split == "train" else range(cut, n))
+        _BANKS[key] = ClipBank(root, indices=range(cut) if split == "train" else range(cut, n), size=(d.height, d.width))
     return _BANKS[key]
 
 
@@ -374,7 +385,9 @@ def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
 def _ba_loss(model, b: BALossConfig, windows):
     from jaxloc.net._ba_loss import ba_losses
 
-    return ba_losses(model, windows, n_frames_radius=b.radius, n_iters=b.iters, ba_iters=b.ba_iters, weights=b.loss_weights)
+    return ba_losses(
+        model, windows, n_frames_radius=b.radius, n_iters=b.iters, ba_iters=b.ba_iters, weights=b.loss_weights, photo_weights=b.photo_weights
+    )
 
 
 def _to_windows(w: dict[str, np.ndarray]):
@@ -518,7 +531,12 @@ def train(
         if not ck.is_file():
             raise JaxlocError(ck, "no checkpoint to resume from")
         saved = json.loads((out / "checkpoint.json").read_text())
-        if saved.get("config") != config_to_dict(cfg):
+        # read back through the config class: a field added since, at its default, is the same config
+        try:
+            same = config_from_dict(TrainConfig, saved.get("config") or {}, str(out / "checkpoint.json")) == cfg
+        except Exception:
+            same = False
+        if not same:
             raise JaxlocError(out / "checkpoint.json", "checkpoint was written with a different config; resume with the run's config.yaml")
         try:
             with open(ck, "rb") as f:

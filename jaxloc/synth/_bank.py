@@ -119,10 +119,20 @@ class BankWindow:
 
 
 class ClipBank:
-    """Read side of a bank written by :func:`render_bank` (clips cached in memory, LRU)."""
+    """Read side of a bank written by :func:`render_bank` (clips cached in memory, LRU).
 
-    def __init__(self, root: str | os.PathLike, cache: int = 512, indices: range | None = None):
+    `size` (H, W): the size drawn pairs and windows have. Clips larger than it are drawn
+    as a random crop of that size, the same for every frame and both cameras of a draw,
+    with the principal point moved by the crop's offset. A bank stored at twice the
+    working size and drawn this way shows the network the pixel motions, disparities and
+    texture scale of the doubled resolution at the cost of the working one (one network
+    for both: the VO's other resolution). None or the clips' own size: no crop, no draw
+    from the generator (banks at the working size draw exactly as before).
+    """
+
+    def __init__(self, root: str | os.PathLike, cache: int = 512, indices: range | None = None, size: tuple[int, int] | None = None):
         self.root = pathlib.Path(root)
+        self.size = None if size is None else (int(size[0]), int(size[1]))
         files = sorted(self.root.glob("clip_*.npz"))
         if not files:
             raise JaxlocError(self.root, "no clip_*.npz files: render the bank first (train/render_bank.py)")
@@ -152,6 +162,25 @@ class ClipBank:
             self._cache.popitem(last=False)
         return d
 
+    def _draw(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """A clip drawn at random, cropped to `size` where it is larger."""
+        d = self.clip(int(rng.integers(len(self))))
+        H, W = d["images"].shape[-2:]
+        if self.size is None or self.size == (H, W):
+            return d
+        h, w = self.size
+        if h > H or w > W:
+            raise JaxlocError(self.root, f"clips are {H}x{W}, smaller than the {h}x{w} drawn from them")
+        y0, x0 = int(rng.integers(H - h + 1)), int(rng.integers(W - w + 1))
+        out = dict(d)
+        for key in ("images", "invdepth", "valid", "dynamic_id"):
+            out[key] = d[key][..., y0 : y0 + h, x0 : x0 + w]
+        k = np.asarray(d["intrinsics"], np.float32).copy()
+        k[2] -= x0
+        k[3] -= y0
+        out["intrinsics"] = k
+        return out
+
     def pair(self, rng: np.random.Generator, kind: str, preset: str, max_gap_frames: int = 8) -> BankPair:
         """Draw one pair of `kind` ("stereo" or "motion") in weather `preset`.
 
@@ -159,7 +188,7 @@ class ClipBank:
         Stereo pairs are left → right with flow ``(-f b ρ, 0)`` (valid: a surface whose
         match lies inside the right image; occlusion in the right view is not modelled).
         """
-        d = self.clip(int(rng.integers(len(self))))
+        d = self._draw(rng)
         n = d["images"].shape[0]
         fx = float(d["intrinsics"][0])
         if kind == "stereo":
@@ -208,7 +237,7 @@ class ClipBank:
 def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: str, max_stride: int = 2) -> BankWindow:
     from jaxloc.geometry import se3_from_matrix
 
-    d = bank.clip(int(rng.integers(len(bank))))
+    d = bank._draw(rng)
     n = d["images"].shape[0]
     if n_frames > n:
         raise JaxlocError(bank.root, f"a window of {n_frames} frames needs clips of at least that many (bank has {n})")
