@@ -20,6 +20,23 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 << 30))  # bounded: reads and writes take a file lock
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
+# `make test` hands whole files to two workers (xdist `loadfile`), each taking the next file
+# in collection order when it is done: the longest files first, so the run does not end
+# with one worker on a long file while the other waits (longest-processing-time-first).
+# Order by seconds per file in a `pytest --durations=0` run on 2 cores; files not listed
+# run after these, in their usual order.
+_LONGEST_FIRST = (
+    "test_ba_prior.py", "test_ba_loss.py", "test_reliability.py", "test_sweep.py", "test_slam.py",
+    "test_reliability_kitti.py", "test_route_faults.py", "test_classical.py", "test_net.py", "test_repeats.py",
+    "test_ba_reference.py", "test_eval.py", "test_synth_sampler.py", "test_grp_anticipation.py", "test_slam_cli.py",
+    "test_synth_osm.py", "test_ba_solve.py", "test_train.py", "test_photo.py", "test_data_rosbag.py", "test_geometry.py",
+)  # fmt: skip
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(_LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order
+
 
 @pytest.fixture
 def shared_data() -> pathlib.Path:

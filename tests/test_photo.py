@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 import numpy as np
-import pytest
 from scipy import ndimage
 
 from jaxloc.geometry import Pinhole
@@ -124,28 +123,27 @@ def test_smoothness_against_loops(rng):
     np.testing.assert_allclose(float(edge_aware_smoothness(jnp.asarray(inv), jnp.asarray(img))), ref, rtol=1e-5)
 
 
-@pytest.mark.parametrize("labels", [True, False])
-def test_label_free_window_trains_through_ba(tmp_path, labels):
-    """Photometric terms on, and (`labels=False`) the pose and flow losses off: the loss is
-    finite and its gradient reaches the update operator's target, confidence and damping
-    heads, which only the BA's solution connects to the photometric terms."""
+def test_label_free_window_trains_through_ba():
+    """Photometric terms on, the pose, residual and flow losses off, on the textured wall
+    started 0.1 m off: the loss is finite and its gradient reaches the update operator's
+    target, confidence and damping heads, which only the BA's solution connects to the
+    photometric terms (the labelled losses' own gradients are tested in test_ba_loss.py)."""
     import equinox as eqx
 
     import jaxloc.net as jn
-    from jaxloc import synth
-    from jaxloc.net._train import _to_batch
+    from jaxloc.net._ba_loss import Windows, ba_losses
 
-    root = synth.render_bank(tmp_path / "b", 2, seed=2, height=48, width=160, n_frames=4, cities=1, progress=False)
-    d = jn.DataConfig(source="bank", bank=str(root), bank_val_clips=1, synth_fraction=1.0, height=48, width=160)
-    ba = jn.BALossConfig(weight=1.0, frames=3, radius=1, iters=2, ba_iters=2, photo_weights=(1.0, 1.0, 1e-3, 0.1),
-                         loss_weights=(10.0, 0.01, 0.05) if labels else (0.0, 0.0, 0.0))  # fmt: skip
-    cfg = jn.TrainConfig(seed=3, batch=1, iters=2, lr=1e-3, warmup=1, weight_decay=0.0, net=TINY, data=d, ba=ba)
-    model = jn.CorrespondenceNet(cfg.net, jax.random.PRNGKey(0))
-    batch, windows = _to_batch(jn.make_batch(cfg, 0))
-    from jaxloc.net._train import _ba_loss
-
-    (loss, metrics), grads = eqx.filter_value_and_grad(lambda m: _ba_loss(m, cfg.ba, windows), has_aux=True)(model)
-    assert np.isfinite(float(loss)) and {"ba_photo", "ba_stereo", "ba_smooth", "ba_conf"} <= set(metrics)
+    left, right, T, inv8 = _scene()
+    start = jaxlie.SE3.from_rotation_and_translation(T.rotation(), T.translation().at[1:, 0].add(0.1))
+    win = Windows(
+        left=left[None], right=right[None], T_gt=T.wxyz_xyz[None], T_init=start.wxyz_xyz.at[0].set(T.wxyz_xyz[0])[None],
+        invdepth8=inv8[None], mask8=jnp.zeros_like(inv8)[None], intrinsics=jnp.array([[CAM.fx, CAM.fy, CAM.cx, CAM.cy]]),
+        baseline=jnp.array([BASE]), invdepth_init=jnp.array([1.0 / Z0]),
+    )  # fmt: skip
+    model = jn.CorrespondenceNet(TINY, jax.random.PRNGKey(0))
+    loss_fn = lambda m: ba_losses(m, win, n_frames_radius=1, n_iters=1, ba_iters=1, weights=(0.0, 0.0, 0.0), photo_weights=(1.0, 1.0, 1e-3, 0.1))  # noqa: E731
+    (loss, metrics), grads = eqx.filter_jit(eqx.filter_value_and_grad(loss_fn, has_aux=True))(model)
+    assert np.isfinite(float(loss)) and float(loss) > 0 and {"ba_photo", "ba_stereo", "ba_smooth", "ba_conf"} <= set(metrics)
     for name in ("delta_head", "conf_head", "agg1"):
         g = jax.tree.leaves(eqx.filter(getattr(grads.update, name), eqx.is_array))
         assert all(np.isfinite(np.asarray(x)).all() for x in g), name
