@@ -156,6 +156,13 @@ def test_bank_windows(bank_cfg):
                     np.testing.assert_array_equal(win.static, c["dynamic_id"][idx] < 0)
                     found = True
     assert found
+    # the label-free losses compare the frames before the weather: the same draw in rain
+    # and in clear weather has the same clear frames, and different inputs
+    rain, clear = bank.window(np.random.default_rng(5), 3, "heavy_rain"), bank.window(np.random.default_rng(5), 3, "clear")
+    np.testing.assert_array_equal(rain.left_clear, clear.left)
+    np.testing.assert_array_equal(rain.right_clear, clear.right)
+    assert np.abs(rain.left - clear.left).mean() > 0.01
+    np.testing.assert_array_equal(w["photo_left"].shape, w["left"].shape)
 
 
 def test_training_with_the_ba_loss(bank_cfg):

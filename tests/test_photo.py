@@ -138,7 +138,7 @@ def test_label_free_window_trains_through_ba():
     win = Windows(
         left=left[None], right=right[None], T_gt=T.wxyz_xyz[None], T_init=start.wxyz_xyz.at[0].set(T.wxyz_xyz[0])[None],
         invdepth8=inv8[None], mask8=jnp.zeros_like(inv8)[None], intrinsics=jnp.array([[CAM.fx, CAM.fy, CAM.cx, CAM.cy]]),
-        baseline=jnp.array([BASE]), invdepth_init=jnp.array([1.0 / Z0]),
+        baseline=jnp.array([BASE]), invdepth_init=jnp.array([1.0 / Z0]), photo_left=left[None], photo_right=right[None],
     )  # fmt: skip
     model = jn.CorrespondenceNet(TINY, jax.random.PRNGKey(0))
     loss_fn = lambda m: ba_losses(m, win, n_frames_radius=1, n_iters=1, ba_iters=1, weights=(0.0, 0.0, 0.0), photo_weights=(1.0, 1.0, 1e-3, 0.1))  # noqa: E731

@@ -54,6 +54,10 @@ class Windows(eqx.Module):
       `mask8`: ``(B, F, h, w)`` 1 where it is reliable (depth, static) else 0.
     - `intrinsics`: ``(B, 4)`` fx fy cx cy of the full-resolution images; `baseline`:
       ``(B,)`` m; `invdepth_init`: ``(B,)`` the constant inverse depth BA starts from.
+    - `photo_left`, `photo_right`: ``(B, F, H, W)`` the images the label-free losses
+      compare (:mod:`jaxloc.net._photo`): the frames before the training weather was
+      applied, so drops fixed on the windscreen are not explained as static structure
+      (real rainy video has no clear frames: pass `left`/`right` again).
     """
 
     left: Float[Array, "B F H W"]
@@ -65,6 +69,8 @@ class Windows(eqx.Module):
     intrinsics: Float[Array, "B 4"]
     baseline: Float[Array, " B"]
     invdepth_init: Float[Array, " B"]
+    photo_left: Float[Array, "B F H W"]
+    photo_right: Float[Array, "B F H W"]
 
 
 def window_graph(n_frames: int, radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,7 +145,7 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
         l_flow = (e_flow * flow_mask).sum() / jnp.maximum(flow_mask.sum(), 1.0)
         loss_k = w_pose * l_pose + w_res * l_res + w_flow * l_flow
         if use_photo:
-            photo = photo_losses(win.left, win.right, cam_full, win.baseline, res.poses, res.invdepth, out.confidence, ii, jj, st)
+            photo = photo_losses(win.photo_left, win.photo_right, cam_full, win.baseline, res.poses, res.invdepth, out.confidence, ii, jj, st)
             loss_k = loss_k + sum(wk * photo[name] for wk, name in zip(photo_weights, ("photo", "stereo", "smooth", "conf")))
         total = total + gamma ** (n_iters - 1 - k) * loss_k
         T = jax.tree.map(jax.lax.stop_gradient, res.poses)

@@ -20,7 +20,8 @@ targets, confidence and damping through the Cholesky solves:
   bound).
 
 Nothing here needs poses, depths or flow labels: a window of raw stereo video and a
-starting guess for the poses are enough.
+starting guess for the poses are enough. In training the weather is applied to the
+network's input only; these losses compare the frames without it.
 """
 
 from __future__ import annotations

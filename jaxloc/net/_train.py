@@ -307,6 +307,8 @@ def bank_windows(bank, rng: np.random.Generator, n: int, b: BALossConfig, preset
     return {
         "left": np.stack([x.left for x in ws]),
         "right": np.stack([x.right for x in ws]),
+        "photo_left": np.stack([x.left_clear for x in ws]),
+        "photo_right": np.stack([x.right_clear for x in ws]),
         "T_gt": np.stack([x.T_world_cam for x in ws]),
         "T_init": np.stack([perturb_poses(rng, x.T_world_cam, b.trans_sigma, b.rot_sigma, b.speed_scale) for x in ws]),
         "invdepth8": np.stack([p[0] for p in pooled]),

@@ -109,13 +109,16 @@ class BankWindow:
     """F consecutive stereo frames of one clip (a BA window): ``left``/``right`` (F, H, W)
     float32 in [0, 1] (weather applied), ``T_world_cam`` (F, 7) wxyz_xyz, ``invdepth``
     (F, H, W) 1/m, ``valid`` (F, H, W) (has depth), ``static`` (F, H, W) (not on a moving
-    vehicle), ``intrinsics`` (4,) fx fy cx cy, ``baseline`` (m)."""
+    vehicle), ``intrinsics`` (4,) fx fy cx cy, ``baseline`` (m), ``left_clear`` /
+    ``right_clear`` the same frames before the weather (what label-free losses compare)."""
 
-    __slots__ = ("left", "right", "T_world_cam", "invdepth", "valid", "static", "intrinsics", "baseline")
+    __slots__ = ("left", "right", "T_world_cam", "invdepth", "valid", "static", "intrinsics", "baseline", "left_clear", "right_clear")
 
-    def __init__(self, left, right, T_world_cam, invdepth, valid, static, intrinsics, baseline):
+    def __init__(self, left, right, T_world_cam, invdepth, valid, static, intrinsics, baseline, left_clear=None, right_clear=None):
         self.left, self.right, self.T_world_cam, self.invdepth = left, right, T_world_cam, invdepth
         self.valid, self.static, self.intrinsics, self.baseline = valid, static, intrinsics, baseline
+        self.left_clear = left if left_clear is None else left_clear
+        self.right_clear = right if right_clear is None else right_clear
 
 
 class ClipBank:
@@ -245,6 +248,7 @@ def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: s
     start = int(rng.integers(0, n - (n_frames - 1) * stride))
     frames = start + stride * np.arange(n_frames)
     left, right = d["images"][frames, 0], d["images"][frames, 1]
+    left_clear, right_clear = left.astype(np.float32), right.astype(np.float32)
     if preset != "clear":
         from jaxloc.synth._weather import apply_weather, preset_config
 
@@ -258,7 +262,7 @@ def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: s
         left.astype(np.float32), right.astype(np.float32),
         np.asarray(se3_from_matrix(jnp.asarray(d["T_world_cam"][frames], jnp.float32)).wxyz_xyz, np.float32),
         d["invdepth"][frames].astype(np.float32), d["valid"][frames], d["dynamic_id"][frames] < 0,  # -1 = static scene, else a vehicle id
-        np.asarray(d["intrinsics"], np.float32), np.float32(d["baseline"]),
+        np.asarray(d["intrinsics"], np.float32), np.float32(d["baseline"]), left_clear, right_clear,
     )  # fmt: skip
 
 
