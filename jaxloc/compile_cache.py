@@ -22,7 +22,7 @@ import os
 import pathlib
 import threading
 
-__all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock"]
+__all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock", "MAX_CACHE_BYTES"]
 
 # every executable is written, the small ones too: a run of configs/mds.yaml on
 # kitti_clip compiles 2 large programs and ~90 small ones (eager array ops on the host
@@ -30,7 +30,7 @@ __all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock"]
 _MIN_COMPILE_S = 0.0
 # 2 GiB: one config's step at 96×320 is ~5–20 MB of executable; a bound makes JAX
 # evict least-recently-used entries and, with it, take a file lock around reads and writes
-_MAX_BYTES = 2 << 30
+MAX_CACHE_BYTES = 2 << 30
 
 
 def default_cache_dir() -> pathlib.Path:
@@ -59,7 +59,7 @@ def enable_compile_cache(path: str | os.PathLike | None = None) -> pathlib.Path 
     env = os.environ.get
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(env("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS") or _MIN_COMPILE_S))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(env("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES") or 0))
-    jax.config.update("jax_compilation_cache_max_size", int(env("JAX_COMPILATION_CACHE_MAX_SIZE") or _MAX_BYTES))
+    jax.config.update("jax_compilation_cache_max_size", int(env("JAX_COMPILATION_CACHE_MAX_SIZE") or MAX_CACHE_BYTES))
     return folder
 
 

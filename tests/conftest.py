@@ -8,6 +8,8 @@ import pathlib
 import numpy as np
 import pytest
 
+from jaxloc.compile_cache import MAX_CACHE_BYTES  # imports no JAX: the variables below are set first
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -17,7 +19,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # A cache entry is keyed by the lowered program, so a hit is the same executable.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".cache" / "jax-tests"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
-os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 << 30))  # bounded: reads and writes take a file lock
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(MAX_CACHE_BYTES))  # bounded: reads and writes take a file lock
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 # `make test` hands whole files to two workers (xdist `loadfile`), each taking the next file
