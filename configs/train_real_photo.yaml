@@ -5,7 +5,7 @@
 # teachers left without depth (half of them) and rain the teachers never saw. Weights: the
 # photometric error of a window is ~0.05-0.1, so 20 makes each of the two terms ~1-2 beside
 # a flow loss of ~5 and a BA loss of ~15 per step. 2 CPU cores, banks as in train_real_ms.yaml:
-#   jaxloc train --config configs/train_real_photo.yaml --out runs/real_photo --init-from runs/real_ms/best.eqx
+#   jaxloc train --config configs/train_real_photo.yaml --out runs/real_photo --init-from train/checkpoints/real_ms/best.eqx
 name: small
 seed: 3
 steps: 400
