@@ -20,7 +20,8 @@ install: $(STAMP)
 
 # Test files are spread over TEST_WORKERS processes, one file per worker at a time (so a
 # module's fixtures are built once); on 2 cores 11 min instead of 20 (XLA compiles
-# are single-threaded).
+# are single-threaded). tests/conftest.py orders the files longest first, so the run
+# does not end with one worker on a long file while the other waits.
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
