@@ -32,6 +32,7 @@ from jaxtyping import Array, Float, Int
 from jaxloc import ba
 from jaxloc.geometry import Pinhole, pixel_grid, reproject
 from jaxloc.net._config import DOWNSAMPLE
+from jaxloc.net._edges import edge_transforms
 from jaxloc.net._model import CorrespondenceNet, coords_grid
 from jaxloc.net._photo import photo_losses
 
@@ -86,12 +87,7 @@ def window_graph(n_frames: int, radius: int) -> tuple[np.ndarray, np.ndarray, np
 def _induced(cam: Pinhole, baseline, T: jaxlie.SE3, invdepth, ii, jj, st) -> Float[Array, "E h w 2"]:
     """Coordinates (1/8 px) of each edge's source pixels in its target view."""
     h, w = invdepth.shape[1:]
-    T_i = jax.tree.map(lambda x: x[ii], T)
-    T_j = jax.tree.map(lambda x: x[jj], T)
-    T_ji = T_j.inverse() @ T_i
-    # the right camera sits at +baseline along x of the left one
-    T_rl = jaxlie.SE3.from_translation(jnp.stack([-baseline, 0.0, 0.0]).astype(invdepth.dtype))
-    T_ji = jaxlie.SE3(jnp.where(st[:, None], T_rl.wxyz_xyz[None], T_ji.wxyz_xyz))
+    T_ji = edge_transforms(T, baseline, ii, jj, st)
     grid = pixel_grid(h, w, invdepth.dtype)
     uv, _ = jax.vmap(lambda Tk, d: reproject(cam, cam, Tk, grid, d))(T_ji, invdepth[ii])
     return uv

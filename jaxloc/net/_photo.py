@@ -32,7 +32,8 @@ import jaxlie
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxloc.geometry import Pinhole, pixel_grid, reproject
-from jaxloc.image import bilinear_sample, resize
+from jaxloc.image import bilinear_sample, resize, separable_filter
+from jaxloc.net._edges import edge_transforms
 
 __all__ = ["ssim_distance", "photometric_error", "edge_aware_smoothness", "photo_losses", "PHOTO_CONF_LAMBDA"]
 
@@ -51,9 +52,8 @@ _OUT = 10.0
 
 def _box3(x: Float[Array, "... H W"]) -> Float[Array, "... H W"]:
     """3×3 mean with reflected borders (``cv2.BORDER_REFLECT_101``)."""
-    p = jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)], mode="reflect")
-    H, W = x.shape[-2:]
-    return sum(p[..., dy : dy + H, dx : dx + W] for dy in range(3) for dx in range(3)) / 9.0
+    taps = jnp.full((3,), 1.0 / 3.0, x.dtype)
+    return separable_filter(x, taps, taps)
 
 
 def ssim_distance(x: Float[Array, "*b H W"], y: Float[Array, "*b H W"]) -> Float[Array, "*b H W"]:
@@ -86,10 +86,7 @@ def _warp_errors(left, right, cam: Pinhole, baseline, T: jaxlie.SE3, rho, ii, jj
     `_OUT` where the warp leaves the image) and of the unwarped source (auto-mask)."""
     F, H, W = left.shape
     rho_full = resize(rho, H, W, method="bilinear")
-    take = lambda k: jax.tree.map(lambda x: x[k], T)  # noqa: E731
-    T_ji = take(jj).inverse() @ take(ii)
-    T_rl = jaxlie.SE3.from_translation(jnp.stack([-baseline, 0.0, 0.0]).astype(left.dtype))
-    T_ji = jaxlie.SE3(jnp.where(st[:, None], T_rl.wxyz_xyz[None], T_ji.wxyz_xyz))
+    T_ji = edge_transforms(T, baseline, ii, jj, st)
     grid = pixel_grid(H, W, left.dtype)
     uv, front = jax.vmap(lambda Tk, d: reproject(cam, cam, Tk, grid, d))(T_ji, rho_full[ii])
     source = jnp.where(st[:, None, None], right[ii], left[jj])

@@ -536,7 +536,7 @@ def train(
         # read back through the config class: a field added since, at its default, is the same config
         try:
             same = config_from_dict(TrainConfig, saved.get("config") or {}, str(out / "checkpoint.json")) == cfg
-        except Exception:
+        except (JaxlocError, ValueError):  # unreadable, or a value the config class now refuses
             same = False
         if not same:
             raise JaxlocError(out / "checkpoint.json", "checkpoint was written with a different config; resume with the run's config.yaml")

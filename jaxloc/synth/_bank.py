@@ -114,11 +114,10 @@ class BankWindow:
 
     __slots__ = ("left", "right", "T_world_cam", "invdepth", "valid", "static", "intrinsics", "baseline", "left_clear", "right_clear")
 
-    def __init__(self, left, right, T_world_cam, invdepth, valid, static, intrinsics, baseline, left_clear=None, right_clear=None):
+    def __init__(self, left, right, T_world_cam, invdepth, valid, static, intrinsics, baseline, left_clear, right_clear):
         self.left, self.right, self.T_world_cam, self.invdepth = left, right, T_world_cam, invdepth
         self.valid, self.static, self.intrinsics, self.baseline = valid, static, intrinsics, baseline
-        self.left_clear = left if left_clear is None else left_clear
-        self.right_clear = right if right_clear is None else right_clear
+        self.left_clear, self.right_clear = left_clear, right_clear
 
 
 class ClipBank:
