@@ -60,6 +60,9 @@ def enable_compile_cache(path: str | os.PathLike | None = None) -> pathlib.Path 
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(env("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS") or _MIN_COMPILE_S))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(env("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES") or 0))
     jax.config.update("jax_compilation_cache_max_size", int(env("JAX_COMPILATION_CACHE_MAX_SIZE") or MAX_CACHE_BYTES))
+    from jaxloc._aot import set_aot_dir
+
+    set_aot_dir(folder.with_name(folder.name + "-aot"))  # the traced steps beside their executables
     return folder
 
 

@@ -35,6 +35,14 @@ _LONGEST_FIRST = (
 )  # fmt: skip
 
 
+def pytest_configure(config):
+    # the traced steps kept beside the XLA cache (jaxloc/_aot.py), as `jaxloc` commands
+    # keep them: each worker and each `jaxloc` subprocess traces a config's step once
+    from jaxloc._aot import set_aot_dir
+
+    set_aot_dir(pathlib.Path(os.environ["JAX_COMPILATION_CACHE_DIR"] + "-aot"))
+
+
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: k for k, name in enumerate(_LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order

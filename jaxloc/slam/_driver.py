@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
+from jaxloc._aot import persistent_jit
 from jaxloc.compile_cache import CompileClock
 from jaxloc.config import role_items
 from jaxloc.errors import JaxlocError
@@ -55,15 +56,15 @@ def _scan_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State
     return jax.lax.scan(lambda s, f: step(pipe, params, route, s, f), state, frames)
 
 
-_decide = eqx.filter_jit(decide)
+_decide = persistent_jit(decide, name="decide")
 
 
-@eqx.filter_jit
+@persistent_jit
 def _keyframe_half(pipe, params, route, state, frame, d):
     return finish(state, frame, d, keyframe_branch(pipe, params, route, state, frame, d))
 
 
-@eqx.filter_jit
+@persistent_jit
 def _tracking_half(pipe, params, route, state, frame, d):
     return finish(state, frame, d, tracking_branch(pipe, params, route, state, frame, d))
 
