@@ -6,7 +6,9 @@ update operator unrolled ``update_iters`` times); on two CPU cores XLA compiles 
 the lowered program, the compile options, the backend and the JAX version, so a
 changed config or a changed jaxloc that lowers differently misses the cache and
 compiles afresh; nothing stale is ever loaded. What a hit still costs is tracing and
-lowering the step (the key is computed from the lowered program).
+lowering the step (the key is computed from the lowered program); the VO's steps are
+therefore also kept traced (:func:`jaxloc.aot.persistent_jit`, in the sibling folder
+``xla-aot``), so a second run loads both.
 
 The cache is on for every ``jaxloc`` command that compiles, under
 ``$JAXLOC_CACHE_DIR/xla`` (default ``~/.cache/jaxloc/xla``), bounded in size with a file
@@ -22,7 +24,7 @@ import os
 import pathlib
 import threading
 
-__all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock", "MAX_CACHE_BYTES"]
+__all__ = ["enable_compile_cache", "default_cache_dir", "CompileClock", "MAX_CACHE_BYTES", "aot_dir", "set_aot_dir"]
 
 # every executable is written, the small ones too: a run of configs/mds.yaml on
 # kitti_clip compiles 2 large programs and ~90 small ones (eager array ops on the host
@@ -60,10 +62,22 @@ def enable_compile_cache(path: str | os.PathLike | None = None) -> pathlib.Path 
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(env("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS") or _MIN_COMPILE_S))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(env("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES") or 0))
     jax.config.update("jax_compilation_cache_max_size", int(env("JAX_COMPILATION_CACHE_MAX_SIZE") or MAX_CACHE_BYTES))
-    from jaxloc._aot import set_aot_dir
-
     set_aot_dir(folder.with_name(folder.name + "-aot"))  # the traced steps beside their executables
     return folder
+
+
+_aot_dir: pathlib.Path | None = None
+
+
+def set_aot_dir(path: str | os.PathLike | None) -> None:
+    """Where :func:`jaxloc.aot.persistent_jit` keeps traced programs (None: off, the
+    plain ``eqx.filter_jit``). :func:`enable_compile_cache` sets it beside the XLA cache."""
+    global _aot_dir
+    _aot_dir = None if path is None else pathlib.Path(path)
+
+
+def aot_dir() -> pathlib.Path | None:
+    return _aot_dir
 
 
 # JAX reports each program's tracing, lowering and backend compile (or cache load)

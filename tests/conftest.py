@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from jaxloc.compile_cache import MAX_CACHE_BYTES  # imports no JAX: the variables below are set first
+from jaxloc.compile_cache import MAX_CACHE_BYTES, set_aot_dir  # imports no JAX: the variables below are set first
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -36,10 +36,8 @@ _LONGEST_FIRST = (
 
 
 def pytest_configure(config):
-    # the traced steps kept beside the XLA cache (jaxloc/_aot.py), as `jaxloc` commands
+    # the traced steps kept beside the XLA cache (jaxloc/aot.py), as `jaxloc` commands
     # keep them: each worker and each `jaxloc` subprocess traces a config's step once
-    from jaxloc._aot import set_aot_dir
-
     set_aot_dir(pathlib.Path(os.environ["JAX_COMPILATION_CACHE_DIR"] + "-aot"))
 
 

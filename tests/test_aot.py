@@ -1,4 +1,4 @@
-"""Steps traced once per machine (jaxloc/_aot.py).
+"""Steps traced once per machine (jaxloc/aot.py).
 
 References: the plain ``eqx.filter_jit`` of the same function (outputs equal bitwise,
 the same pytree back), and a Python counter in the function's body (it runs only when
@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxloc import _aot
-from jaxloc._aot import persistent_jit
+from jaxloc import compile_cache
+from jaxloc.aot import persistent_jit
 
 TRACES: list[str] = []
 
@@ -49,11 +49,11 @@ def _callback_body(x):
 
 @pytest.fixture
 def folder(tmp_path):
-    before = _aot.aot_dir()
-    _aot.set_aot_dir(tmp_path / "aot")
+    before = compile_cache.aot_dir()
+    compile_cache.set_aot_dir(tmp_path / "aot")
     TRACES.clear()
     yield tmp_path / "aot"
-    _aot.set_aot_dir(before)
+    compile_cache.set_aot_dir(before)
 
 
 def _files(folder: pathlib.Path, suffix=".jaxexport"):
@@ -95,10 +95,11 @@ def test_a_second_process_loads_the_program_and_computes_the_same_bits(folder):
 
 def test_what_cannot_be_exported_or_keyed_falls_back_to_the_plain_jit(folder, monkeypatch):
     x = jnp.arange(6.0, dtype=jnp.float32)
-    # a host callback has no serialisable program: traced for the attempt, marked, jitted
+    # a host callback has no serialisable program: marked, and the trace of the attempt compiled
     y = persistent_jit(_callback_body, name="cb")(x)
     np.testing.assert_array_equal(np.asarray(y), np.asarray(x) * 2.0)
     assert _files(folder) == [] and len(_files(folder, ".noexport")) == 1
+    assert TRACES == ["callback"]
     tries = []
     monkeypatch.setattr(jax.export, "export", lambda *a, **k: tries.append(a))
     y = persistent_jit(_callback_body, name="cb")(x)  # the next process does not try again
@@ -126,7 +127,7 @@ def test_a_damaged_file_is_replaced_and_off_means_the_plain_jit(folder):
     _same(out, ref)
     assert path.stat().st_size > 100
 
-    _aot.set_aot_dir(None)  # off: eqx.filter_jit, traced once per process, nothing written
+    compile_cache.set_aot_dir(None)  # off: eqx.filter_jit, traced once per process, nothing written
     TRACES.clear()
     f = persistent_jit(_body, name="body")
     x3 = jnp.ones((3, 3), jnp.float32) * 0.2

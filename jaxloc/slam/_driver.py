@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
-from jaxloc._aot import persistent_jit
+from jaxloc.aot import persistent_jit
 from jaxloc.compile_cache import CompileClock
 from jaxloc.config import role_items
 from jaxloc.errors import JaxlocError

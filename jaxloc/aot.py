@@ -19,8 +19,11 @@ source's OpenCV calls) falls back to ``eqx.filter_jit`` for that signature: the 
 a speed-up, never a reason for a run to fail or to differ. Results are bitwise those of
 the plain jitted function (same program, same compiler).
 
-On only while the persistent compilation cache is (``enable_compile_cache``), under its
-sibling folder ``aot/``, bounded to :data:`MAX_AOT_BYTES` (oldest files removed).
+On only while the persistent compilation cache is (:func:`jaxloc.compile_cache.enable_compile_cache`), in the
+folder beside it (``~/.cache/jaxloc/xla-aot``), bounded to :data:`MAX_AOT_BYTES` (the
+least recently used files removed). The key holds the source on disk, not the objects
+in memory: code patched at run time (a monkeypatched jaxloc function inside a step)
+needs ``JAXLOC_COMPILE_CACHE=0`` or ``compile_cache.set_aot_dir(None)``.
 """
 
 from __future__ import annotations
@@ -38,24 +41,15 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 
-__all__ = ["persistent_jit", "set_aot_dir", "aot_dir", "MAX_AOT_BYTES"]
+from jaxloc.compile_cache import aot_dir
+
+__all__ = ["persistent_jit", "MAX_AOT_BYTES"]
 
 # a step's serialised program is 1–10 MB (the update operator unrolled, the window BA)
 MAX_AOT_BYTES = 512 << 20
 _LIBRARIES = ("jax", "jaxlib", "equinox", "optimistix", "lineax", "jaxlie", "jaxtyping")
 
-_dir: pathlib.Path | None = None
 _lock = threading.Lock()
-
-
-def set_aot_dir(path: str | os.PathLike | None) -> None:
-    """Where :func:`persistent_jit` keeps programs (None: off, plain ``eqx.filter_jit``)."""
-    global _dir
-    _dir = None if path is None else pathlib.Path(path)
-
-
-def aot_dir() -> pathlib.Path | None:
-    return _dir
 
 
 @functools.cache
@@ -97,7 +91,7 @@ class _Persistent:
         functools.update_wrapper(self, fn)
 
     def __call__(self, *args):
-        folder = _dir
+        folder = aot_dir()
         if folder is None:
             return self._jit(*args)
         dyn, static = eqx.partition(args, eqx.is_array)
@@ -154,25 +148,35 @@ class _Persistent:
                 out_box.append((out_tree, out_static))
                 return out_leaves
 
+            specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_aval(x)[2]) for x in leaves]
+            jitted = jax.jit(flat)
             try:
-                specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_aval(x)[2]) for x in leaves]
-                exported = jax.export.export(jax.jit(flat))(*specs)
-                out_tree, out_static = out_box[-1]
-                out_skel = eqx.combine(jax.tree.unflatten(out_tree, [_Slot()] * out_tree.num_leaves), out_static)
-                blob = pickle.dumps((out_skel, exported.serialize()), protocol=4)
-            except Exception:  # not exportable (a host callback) or not picklable: plain jit
+                exported = jax.export.export(jitted)(*specs)
+                blob = exported.serialize()
+            except Exception:  # not exportable (a host callback): this process compiles the
+                # trace it already has (JAX caches it on `jitted`), later ones the plain jit
                 _write(refused, b"")
-                return None
-            _write(path, blob)
+                run = jitted.lower(*specs).compile()
+                out_skel = _skeleton(*out_box[-1])
+                return lambda xs: _unflatten(out_skel, run(*xs))
+            out_skel = _skeleton(*out_box[-1])
+            try:
+                _write(path, pickle.dumps((out_skel, blob), protocol=4))
+            except Exception:  # an output that does not pickle: used here, not kept
+                pass
         # compiled ahead for the exported input types: a jitted `exported.call` retraces
         # (and loads a second executable) when a leaf's weak type or placement changes
         run = jax.jit(exported.call).lower(*exported.in_avals).compile()
+        return lambda xs: _unflatten(out_skel, run(*xs))
 
-        def call(xs):
-            it = iter(run(*xs))
-            return jax.tree.map(lambda s: next(it) if isinstance(s, _Slot) else s, out_skel, is_leaf=lambda s: isinstance(s, _Slot))
 
-        return call
+def _skeleton(out_tree, out_static):
+    return eqx.combine(jax.tree.unflatten(out_tree, [_Slot()] * out_tree.num_leaves), out_static)
+
+
+def _unflatten(skeleton, leaves):
+    it = iter(leaves)
+    return jax.tree.map(lambda s: next(it) if isinstance(s, _Slot) else s, skeleton)
 
 
 def _write(path: pathlib.Path, data: bytes) -> None:
