@@ -79,7 +79,7 @@ class _Slot:
 
 
 def _aval(x) -> tuple:
-    return (tuple(x.shape), str(x.dtype), bool(getattr(getattr(x, "aval", None), "weak_type", False)))
+    return (x.shape, x.dtype, getattr(x, "weak_type", False))
 
 
 class _Persistent:
@@ -94,16 +94,20 @@ class _Persistent:
         folder = aot_dir()
         if folder is None:
             return self._jit(*args)
-        dyn, static = eqx.partition(args, eqx.is_array)
-        leaves, tree = jax.tree.flatten(dyn)
+        # one flatten per call (eqx.partition would walk the tree twice more): the step's
+        # arguments are ~200 leaves, and this is paid on every frame
+        every, tree = jax.tree.flatten(args)
+        mask = tuple(map(eqx.is_array, every))
+        leaves = [x for x, a in zip(every, mask) if a]
         try:
-            sig = (tree, jax.tree.structure(static), tuple(jax.tree.leaves(static)), tuple(map(_aval, leaves)))
+            sig = (tree, mask, tuple(x for x, a in zip(every, mask) if not a), tuple(map(_aval, leaves)))
             hash(sig)
         except TypeError:
             return self._jit(*args)
         call = self._calls.get(sig, False)
         if call is False:
-            call = self._calls[sig] = self._load_or_export(folder, args, static, tree, leaves)
+            dyn, static = eqx.partition(args, eqx.is_array)
+            call = self._calls[sig] = self._load_or_export(folder, args, static, jax.tree.structure(dyn), leaves)
         if call is None:
             return self._jit(*args)
         return call(leaves)
@@ -115,7 +119,7 @@ class _Persistent:
         except Exception:  # a closure or an object that does not pickle: no stable key
             return None
         h = hashlib.sha256()
-        for part in (_code_digest(), self._name, jax.default_backend(), str(jax.config.jax_enable_x64), repr(list(map(_aval, leaves)))):
+        for part in (_code_digest(), self._name, jax.default_backend(), str(jax.config.jax_enable_x64), repr([(tuple(a[0]), str(a[1]), bool(a[2])) for a in map(_aval, leaves)])):
             h.update(part.encode())
             h.update(b"\0")
         h.update(blob)
@@ -148,7 +152,7 @@ class _Persistent:
                 out_box.append((out_tree, out_static))
                 return out_leaves
 
-            specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_aval(x)[2]) for x in leaves]
+            specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=bool(_aval(x)[2])) for x in leaves]
             jitted = jax.jit(flat)
             try:
                 exported = jax.export.export(jitted)(*specs)
