@@ -16,6 +16,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from jaxloc.compile_cache import CompileClock, default_cache_dir
 
@@ -30,7 +31,17 @@ def _program(n: int):
     return jax.jit(f)
 
 
-def test_the_clock_reads_compiles_not_runs():
+@pytest.fixture
+def no_persistent_cache():
+    # the session's persistent cache (tests/conftest.py) may hold these programs from an
+    # earlier session: a hit's wall time is mostly the lookup, which JAX reports no event for
+    before = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    yield
+    jax.config.update("jax_enable_compilation_cache", before)
+
+
+def test_the_clock_reads_compiles_not_runs(no_persistent_cache):
     f = _program(60)
     x = jnp.ones((8, 8)) * 0.1
     t = time.perf_counter()
