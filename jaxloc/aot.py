@@ -34,7 +34,6 @@ import importlib.metadata
 import os
 import pathlib
 import pickle
-import tempfile
 import threading
 from collections.abc import Callable
 
@@ -42,6 +41,7 @@ import equinox as eqx
 import jax
 
 from jaxloc.compile_cache import aot_dir
+from jaxloc.io import atomic_write_bytes
 
 __all__ = ["persistent_jit", "MAX_AOT_BYTES"]
 
@@ -69,13 +69,7 @@ def _code_digest() -> str:
 
 
 class _Slot:
-    """Stands for an array leaf in a pickled output skeleton."""
-
-    def __eq__(self, other):
-        return isinstance(other, _Slot)
-
-    def __hash__(self):
-        return 0
+    """Stands for an array leaf in a pickled skeleton."""
 
 
 def _aval(x) -> tuple:
@@ -106,8 +100,7 @@ class _Persistent:
             return self._jit(*args)
         call = self._calls.get(sig, False)
         if call is False:
-            dyn, static = eqx.partition(args, eqx.is_array)
-            call = self._calls[sig] = self._load_or_export(folder, args, static, jax.tree.structure(dyn), leaves)
+            call = self._calls[sig] = self._load_or_export(folder, args, leaves)
         if call is None:
             return self._jit(*args)
         return call(leaves)
@@ -125,7 +118,7 @@ class _Persistent:
         h.update(blob)
         return h.hexdigest()[:40]
 
-    def _load_or_export(self, folder: pathlib.Path, args, static, tree, leaves):
+    def _load_or_export(self, folder: pathlib.Path, args, leaves):
         key = self._key(args, leaves)
         if key is None:
             return None
@@ -143,6 +136,8 @@ class _Persistent:
             except Exception:
                 exported = None
         if exported is None:
+            dyn, static = eqx.partition(args, eqx.is_array)
+            tree = jax.tree.structure(dyn)
             out_box = []
 
             def flat(*xs):
@@ -187,32 +182,30 @@ def _write(path: pathlib.Path, data: bytes) -> None:
     """Atomic write, then the folder trimmed to MAX_AOT_BYTES (oldest first); a folder
     that cannot be written only costs the next process a trace."""
     try:
-        _write_trim(path, data)
+        with _lock:
+            atomic_write_bytes(path, data)
+            _trim(path)
     except OSError:
         pass
 
 
-def _write_trim(path: pathlib.Path, data: bytes) -> None:
-    with _lock:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-        files = sorted(path.parent.glob("*.jaxexport"), key=lambda p: p.stat().st_mtime)
-        total = sum(p.stat().st_size for p in files)
-        for p in files[:-1]:
-            if total <= MAX_AOT_BYTES:
-                break
-            total -= p.stat().st_size
-            p.unlink(missing_ok=True)
+def _trim(path: pathlib.Path) -> None:
+    # not another process's file in the making (jaxloc.io's temporary names start ".tmp-")
+    kept = (p for p in path.parent.glob("*.jaxexport") if not p.name.startswith(".tmp-"))
+    files = sorted(kept, key=lambda p: p.stat().st_mtime)
+    total = sum(p.stat().st_size for p in files)
+    for p in files[:-1]:
+        if total <= MAX_AOT_BYTES:
+            break
+        total -= p.stat().st_size
+        p.unlink(missing_ok=True)
 
 
 def persistent_jit(fn: Callable | None = None, *, name: str | None = None):
     """``eqx.filter_jit(fn)`` whose traced program is kept on disk between processes.
 
     Array leaves of the arguments are the program's inputs; everything else is static,
-    as with ``eqx.filter_jit``. `name` (default ``fn.__qualname__``) prefixes the files.
+    as with ``eqx.filter_jit``. `name` (default ``module.qualname`` of `fn`) prefixes the files.
     """
     if fn is None:
         return lambda f: persistent_jit(f, name=name)

@@ -11,8 +11,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # lower number = lower layer; a package may import only from strictly lower layers
 LAYERS = {
     "errors": 0, "compile_cache": 0,
-    "io": 1, "aot": 1,
-    "config": 2, "geometry": 2, "viz": 2, "classical": 2,
+    "io": 1,
+    "config": 2, "aot": 2, "geometry": 2, "viz": 2, "classical": 2,
     "data": 3, "grp": 3, "ba": 3, "image": 3, "heuristics": 3,
     "metrics": 4, "osm": 4,
     "outputs": 5, "synth": 5,
