@@ -219,3 +219,88 @@ def test_previous_keyframe_init_starts_ba_at_zero_motion(world, oracle_run):
     assert err["previous_keyframe"] > 5 * err["tracked"]
     with pytest.raises(ValueError, match="keyframe_init"):
         FrontendConfig(keyframe_init="droid")
+
+
+def test_active_edge_count_closed_form():
+    """Edges a keyframe updates with `active_keyframes` n: those touching the newest n
+    slots of a full window (n = 1: r pairs with older keyframes, both directions, and
+    the stereo edge: 2r + 1) and the 2 that a cull of the second-newest leaves new."""
+    from jaxloc.slam._buffer import active_edge_count
+
+    K, r = 8, 2
+    E = 2 * K * r - r * (r + 1) + K
+    assert active_edge_count(K, r, True, 0) == E == 34
+    assert active_edge_count(K, r, True, 1) == (2 * r + 1) + 2 == 7
+    assert active_edge_count(K, r, True, 2) == 2 * (2 * r + 1) + 2 == 12  # the second-newest: r older pairs and its stereo edge
+    assert active_edge_count(K, r, False, 1) == 2 * r + 2
+    assert active_edge_count(K, 1, True, 1) == 3 + 2
+    assert active_edge_count(K, r, True, K) == E  # every edge touches the newest K
+    with pytest.raises(ValueError, match="active_keyframes"):
+        FrontendConfig(active_keyframes=9)
+
+
+def test_edge_store_lookup_follows_the_frames_not_the_slots():
+    from jaxloc.slam._buffer import EdgeStore, edge_store_init, edge_store_lookup
+
+    store = edge_store_init(4, 2, 3)
+    label = jnp.arange(4, dtype=jnp.float32)[:, None, None]
+    store = EdgeStore(
+        store.target + label[..., None], store.confidence + label, store.eta * 0 + label,
+        jnp.array([10, 11, 12, -1], jnp.int32), jnp.array([11, 10, 12, -1], jnp.int32),
+    )  # fmt: skip
+    # the same pairs in another order (slots shifted), one new pair, one empty slot
+    got, have = edge_store_lookup(store, jnp.array([12, 10, 11, 13, -1]), jnp.array([12, 11, 10, 10, -1]))
+    np.testing.assert_array_equal(have, [True, True, True, False, False])
+    np.testing.assert_array_equal(got.confidence[:3, 0, 0], [2, 0, 1])
+    np.testing.assert_array_equal(got.target[:3, 0, 0, 1], [2, 0, 1])
+
+
+def test_active_keyframes_update_few_edges_and_keep_the_rest(world):
+    """The oracle's revisions do not depend on the coordinates, so keeping an edge's
+    revision is exact: the run with `active_keyframes: 1` must equal the full update's,
+    culls included. After every frame each pair of the window has its revision stored,
+    except the pair a cull has just made (it is recomputed at the next keyframe). The
+    window's update runs on 7 of the 19 edges (counted while tracing)."""
+    import dataclasses
+
+    _, _, frames, pipe_full = world
+    # a cull threshold above the keyframes' mutual flow (~0.9): most previous keyframes are culled
+    full = dataclasses.replace(CFG, frontend=dataclasses.replace(CFG.frontend, cull_threshold=2.0))
+    _, o_full = _run(pipe_full, frames, full)
+    cfg = dataclasses.replace(full, frontend=dataclasses.replace(full.frontend, active_keyframes=1))
+    pipe = slam.make_pipeline(cfg, _rig())
+    params, route = cfg.to_params(), grp.empty_route()
+    state = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    r = cfg.frontend.edge_radius
+    ii, jj = np.asarray(pipe.ii), np.asarray(pipe.jj)
+    outs, allowed = [], set()
+    for k in range(N):  # frame by frame, to check the store after each
+        state, o = slam.run_frames(pipe, params, route, state, jax.tree.map(lambda x: x[k : k + 1], frames))
+        outs.append(slam.outputs_to_numpy(o))
+        frame, valid = np.asarray(state.buf.frame), np.asarray(state.buf.valid)
+        stored = set(zip(np.asarray(state.edges.frame_i).tolist(), np.asarray(state.edges.frame_j).tolist()))
+        new = int(state.buf.count) - 1
+        missing = {(int(a), int(b)) for a, b in zip(ii, jj) if valid[a] and valid[b] and (frame[a], frame[b]) not in stored}
+        # only a cull leaves pairs without a revision, until the next keyframe: the newest
+        # keyframe and the one r before it
+        if outs[-1]["is_keyframe"][0]:
+            allowed = {(new, new - r), (new - r, new)} if outs[-1]["culled"][0] else set()
+        assert missing <= allowed, (k, missing)
+    o = {key: np.concatenate([x[key] for x in outs]) for key in outs[0]}
+    assert o_full["culled"].sum() >= 3, o_full["culled"].sum()  # the drive has culls
+    np.testing.assert_array_equal(o["is_keyframe"], o_full["is_keyframe"])
+    np.testing.assert_array_equal(o["culled"], o_full["culled"])
+    np.testing.assert_allclose(o["T_world_cam"], o_full["T_world_cam"], atol=2e-5)
+
+    seen = []
+
+    class Counting(slam.OracleSource):
+        def update(self, edges, coords1, target):
+            seen.append(coords1.shape[0])
+            return super().update(edges, coords1, target)
+
+    counting = eqx.tree_at(lambda p: p.source, pipe, Counting(rig=pipe.source.rig, eta=pipe.source.eta))
+    state = slam.init_state(counting, jax.tree.map(lambda x: x[0], frames))
+    jax.eval_shape(lambda s, f: slam.step(counting, cfg.to_params(), grp.empty_route(), s, f), state, jax.tree.map(lambda x: x[0], frames))
+    n_edges = int(pipe.ii.shape[0])
+    assert n_edges == 19 and max(seen) == 7 and n_edges not in seen

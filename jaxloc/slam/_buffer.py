@@ -16,7 +16,7 @@ import jaxlie
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
-__all__ = ["KeyframeBuffer", "buffer_init", "buffer_insert", "buffer_remove", "window_edges", "last_slot"]
+__all__ = ["KeyframeBuffer", "buffer_init", "buffer_insert", "buffer_remove", "window_edges", "last_slot", "EdgeStore", "edge_store_init", "edge_store_lookup", "active_edge_count"]
 
 
 class KeyframeBuffer(eqx.Module):
@@ -116,3 +116,59 @@ def window_edges(size: int, radius: int, stereo: bool) -> tuple[np.ndarray, np.n
     ii = np.array([p[0] for p in pairs], np.int32)
     jj = np.array([p[1] for p in pairs], np.int32)
     return ii, jj, ii == jj
+
+
+class EdgeStore(eqx.Module):
+    """The window's last edge revisions, one row per edge of the static pattern,
+    labelled by the input-frame indices of the edge's two keyframes.
+
+    - `target`: (E, h, w, 2) target coordinates in the edge's target frame (1/8 px).
+    - `confidence`, `eta`: (E, h, w) the revision's confidence and BA damping.
+    - `frame_i`, `frame_j`: (E,) input frame of the source / target keyframe; -1: empty.
+
+    The labels, not the slots, identify a revision: the buffer's slots shift when the
+    oldest keyframe leaves or one is culled, and :func:`edge_store_lookup` finds each
+    edge's revision wherever its pair now sits in the pattern.
+    """
+
+    target: Float[Array, "E h w 2"]
+    confidence: Float[Array, "E h w"]
+    eta: Float[Array, "E h w"]
+    frame_i: Int[Array, " E"]
+    frame_j: Int[Array, " E"]
+
+
+def edge_store_init(n_edges: int, h: int, w: int, dtype=jnp.float32) -> EdgeStore:
+    """An empty store for `n_edges` edges at 1/8 resolution `h` × `w`."""
+    return EdgeStore(
+        target=jnp.zeros((n_edges, h, w, 2), dtype),
+        confidence=jnp.zeros((n_edges, h, w), dtype),
+        eta=jnp.ones((n_edges, h, w), dtype),
+        frame_i=jnp.full((n_edges,), -1, jnp.int32),
+        frame_j=jnp.full((n_edges,), -1, jnp.int32),
+    )
+
+
+def edge_store_lookup(store: EdgeStore, frame_i: Int[Array, " E"], frame_j: Int[Array, " E"]) -> tuple[EdgeStore, Bool[Array, " E"]]:
+    """The stored revision of each edge ``frame_i[e] → frame_j[e]`` (input-frame indices),
+    as a store in the pattern's order, and whether one was stored (else the row is
+    row 0's and must not be used). A stereo edge is the pair of a frame with itself."""
+    match = (store.frame_i[None, :] == frame_i[:, None]) & (store.frame_j[None, :] == frame_j[:, None])
+    match = match & (frame_i[:, None] >= 0)
+    src = jnp.argmax(match, axis=1)
+    return jax.tree.map(lambda x: x[src], store), match.any(axis=1)
+
+
+def active_edge_count(size: int, radius: int, stereo: bool, active_keyframes: int) -> int:
+    """How many edges a new keyframe updates with `active_keyframes` n (0: all).
+
+    The edges that touch the newest n slots of a full window, plus 2: culling the
+    second-newest keyframe joins the newest to the one r slots before it at distance r,
+    a pair in both directions that no stored revision covers. With fewer keyframes in
+    the buffer fewer edges touch the newest ones, so this bounds every keyframe.
+    """
+    ii, jj, _ = window_edges(size, radius, stereo)
+    if active_keyframes == 0:
+        return len(ii)
+    touching = int((np.maximum(ii, jj) >= size - active_keyframes).sum())
+    return min(len(ii), touching + 2)

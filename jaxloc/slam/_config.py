@@ -51,6 +51,14 @@ class FrontendConfig:
     the last keyframe, starting from the constant-velocity prediction), `track_ba_steps`,
     `track_rounds` (rounds of those updates + a motion-only BA, each restarted from the
     flow the last BA pose induces),
+    `active_keyframes` n: which of the window's edges a new keyframe runs the update
+    operator on — 0: all of them (DROID-SLAM's frontend), n ≥ 1: the edges that touch
+    the newest n keyframes, plus any edge without a revision yet (a new pair after a
+    cull); every other edge keeps the target, confidence and damping it was last given
+    (kept in the state under its frames' indices, so insertions, the oldest leaving and
+    culls move nothing) and still enters every BA. A keyframe then costs the update of
+    2r + 3 edges (n = 1) instead of the window's 2Kr − r(r + 1) + K (34 at K = 8, r = 2),
+    ``update_iters`` times: the update is ~85 % of a keyframe's time at 34 edges.
     `motion_filter`: the keyframe decision's mean flow — "identity" (DROID: one update
     iteration at identity flow; it underestimates flows beyond the operator's reach in
     one step), "tracked" (the source's tracked flow from the keyframe to the frame, over
@@ -106,6 +114,7 @@ class FrontendConfig:
 
     buffer_size: int = static_field(8)
     edge_radius: int = static_field(2)
+    active_keyframes: int = static_field(0)
     stereo_edges: bool = static_field(True)
     update_iters: int = static_field(3)
     ba_steps: int = static_field(2)
@@ -138,6 +147,8 @@ class FrontendConfig:
             raise ValueError(f"buffer_size must be >= 3, got {self.buffer_size}")
         if not 1 <= self.edge_radius < self.buffer_size:
             raise ValueError(f"edge_radius must be in [1, buffer_size), got {self.edge_radius}")
+        if not 0 <= self.active_keyframes <= self.buffer_size:
+            raise ValueError(f"active_keyframes must be in [0, buffer_size], got {self.active_keyframes}")
         for name in ("update_iters", "ba_steps", "track_iters", "track_ba_steps", "track_rounds"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -36,9 +36,12 @@ from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from jaxloc import ba, grp, heuristics
 from jaxloc.geometry import StereoRig, ground_forward, ground_heading, ground_right, ground_xy, pixel_grid, reproject
-from jaxloc.slam._buffer import KeyframeBuffer, buffer_init, buffer_insert, buffer_remove, last_slot, window_edges
+from jaxloc.slam._buffer import (
+    EdgeStore, KeyframeBuffer, active_edge_count, buffer_init, buffer_insert, buffer_remove, edge_store_init, edge_store_lookup,
+    last_slot, window_edges,
+)  # fmt: skip
 from jaxloc.slam._config import FrontendConfig, MethodParams
-from jaxloc.slam._source import CorrespondenceSource, FrameData
+from jaxloc.slam._source import CorrespondenceSource, EdgeRevision, FrameData
 
 # LM termination tolerance: the VO runs a fixed small number of LM updates per solve;
 # optimistix's default Cauchy test (1e-4 on scaled variables) stops early, and in a
@@ -55,13 +58,14 @@ _HELD_RAD = 1e-3
 # fired there; 32 hold 8 m down to 1 m/s. A few hundred bytes of state.
 HISTORY_SIZE = 32
 
-__all__ = ["State", "FrameOutput", "Pipeline", "Decision", "init_state", "step", "decide", "keyframe_branch", "tracking_branch", "finish"]
+__all__ = ["State", "FrameOutput", "Pipeline", "Decision", "Branch", "init_state", "step", "decide", "keyframe_branch", "tracking_branch", "finish"]
 
 
 class State(eqx.Module):
     """The whole VO state (a pytree whose size the config fixes, never the sequence)."""
 
     buf: KeyframeBuffer
+    edges: EdgeStore  # the window's last edge revisions (`frontend.active_keyframes`)
     T_world_cam: jaxlie.SE3  # current frame
     T_prev: jaxlie.SE3  # previous frame (constant-velocity prediction between frames)
     t_frame: Float[Array, ""]  # time of the current frame (s)
@@ -258,6 +262,7 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
     I = jaxlie.SE3.identity()
     return State(
         buf=buf,
+        edges=edge_store_init(pipe.ii.shape[0], h, w),
         T_world_cam=I,
         T_prev=I,
         t_frame=jnp.asarray(0.0, jnp.float32),
@@ -415,20 +420,39 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     buf, slot = buffer_insert(buf, T_init, inv0, feats, frame.t, index)
 
     ii, jj, st = pipe.ii, pipe.jj, pipe.is_stereo
+    E, K = ii.shape[0], buf.size
     edge_on = buf.valid[ii] & buf.valid[jj]
-    feats_i = _take1(buf.feats, ii)
-    feats_j = _take1(buf.feats, jj)
-    edges = pipe.source.init_edges(feats_i, feats_j, st, ii)
-    K = buf.size
+    frame_i, frame_j = buf.frame[ii], buf.frame[jj]
+    n_act = active_edge_count(K, cfg.edge_radius, cfg.stereo_edges, cfg.active_keyframes)
+    if n_act < E:  # the other edges keep their stored revision
+        kept, have = edge_store_lookup(state.edges, frame_i, frame_j)
+        have = have & edge_on
+        newest = jnp.maximum(ii, jj)
+        recent = newest > slot - cfg.active_keyframes
+        # edges without a revision first, then those touching the newest keyframes
+        score = jnp.where(~have, 3 * K, jnp.where(recent, 2 * K, 0)) + newest
+        _, act = jax.lax.top_k(jnp.where(edge_on, score, -1), n_act)
+        is_act = jnp.zeros(E, bool).at[act].set(True)
+    else:
+        kept, have, act, is_act = None, jnp.zeros(E, bool), jnp.arange(E), jnp.ones(E, bool)
+    ii_a, jj_a, st_a = (ii[act], jj[act], st[act]) if kept is not None else (ii, jj, st)
+    edges = pipe.source.init_edges(_take1(buf.feats, ii_a), _take1(buf.feats, jj_a), st_a, ii_a)
     free = buf.valid & (jnp.arange(K) > 0)  # gauge: the oldest keyframe in the window is held
     if pipe.prior.enabled:  # ... or anchored (the soft gauge, see _route_prior)
         free, anchor = buf.valid, _take1(buf.T_world_cam, 0)
-    coords1 = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii, jj, st)
+
+    def revise(rev: EdgeRevision) -> EdgeRevision:
+        """The active edges' revision among all E (the kept ones elsewhere)."""
+        if kept is None:
+            return rev
+        conf = jnp.where(have[:, None, None], kept.confidence, 0.0)
+        return EdgeRevision(kept.target.at[act].set(rev.target), conf.at[act].set(rev.confidence), kept.eta.at[act].set(rev.eta))
 
     def body(carry, _):
-        T, inv, edges, target, _ok, _code, _cost, _on = carry
+        T, inv, edges, target, _rev, _ok, _code, _cost, _on = carry
         coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
-        edges, rev = pipe.source.update(edges, coords1, target)
+        edges, rev_a = pipe.source.update(edges, coords1[act] if kept is not None else coords1, target)
+        rev = revise(rev_a)
         w = rev.confidence * edge_on[:, None, None] * _robust_weight(cfg, rev.target, coords1)
         weight = jnp.repeat(w[..., None], 2, axis=-1)
         # per-keyframe damping: mean of the edges leaving each keyframe (DROID's GraphAgg)
@@ -446,14 +470,20 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         ok = _ba_ok(res)
         T = _se3_where(ok, _unit(res.poses), T)
         inv = jnp.where(ok, res.invdepth, inv)
-        return (T, inv, edges, rev.target, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf), on[slot]), None
+        return (T, inv, edges, rev_a.target, rev, ok, _result_code(res), jnp.where(ok, res.cost, jnp.inf), on[slot]), None
 
-    carry = (buf.T_world_cam, buf.invdepth, edges, coords1, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0), jnp.asarray(False))
+    coords1 = _edge_coords(pipe, buf.T_world_cam, buf.invdepth, ii_a, jj_a, st_a)
+    h, w = buf.invdepth.shape[1:]
+    dt = buf.invdepth.dtype
+    rev0 = EdgeRevision(jnp.zeros((E, h, w, 2), dt), jnp.zeros((E, h, w), dt), jnp.ones((E, h, w), dt))
+    carry = (buf.T_world_cam, buf.invdepth, edges, coords1, rev0, jnp.asarray(True), jnp.asarray(0, jnp.int32), jnp.asarray(0.0), jnp.asarray(False))
     # unrolled, not a lax.scan: XLA:CPU runs convolutions inside a while loop 10-35x
     # slower than outside one (eval/bench_pipeline.py), and update_iters is small
     for _ in range(cfg.update_iters):
         carry, _ = body(carry, None)
-    T, inv, _, _, ok, code, cost, prior_on = carry
+    T, inv, _, _, rev, ok, code, cost, prior_on = carry
+    stored = edge_on & (have | is_act)
+    store = EdgeStore(rev.target, rev.confidence, rev.eta, jnp.where(stored, frame_i, -1), jnp.where(stored, frame_j, -1))
     buf = eqx.tree_at(lambda b: (b.T_world_cam, b.invdepth), buf, (T, inv))
 
     # (a) infeasible turn: replace by the prediction, cull the previous keyframe.
@@ -472,7 +502,7 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     align = state.route_align
     if pipe.prior.enabled:  # `route` here is the re-aligned one; the fit moves the loaded route
         align = grp.alignment_update(params.route_prior, route_loaded, state.route_align, T_kf)
-    return buf, history, align, T_kf, pred, replaced, cull, ok, code, cost, prior_on
+    return Branch(buf, store, history, align, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost, prior_on)
 
 
 class Decision(eqx.Module):
@@ -537,24 +567,42 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     )  # fmt: skip
 
 
-def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
+class Branch(eqx.Module):
+    """The second half of a step, keyframe or not: the window's new contents and the
+    frame's pose and flags (see :class:`FrameOutput` for the flags)."""
+
+    buf: KeyframeBuffer
+    edges: EdgeStore
+    history: grp.KeyframeHistory
+    route_align: grp.RouteAlignment
+    T_world_cam: jaxlie.SE3
+    T_predicted: jaxlie.SE3
+    used_grp: Bool[Array, ""]
+    replaced: Bool[Array, ""]
+    culled: Bool[Array, ""]
+    ok: Bool[Array, ""]
+    code: Int[Array, ""]
+    cost: Float[Array, ""]
+    prior_on: Bool[Array, ""]
+
+
+def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
     """The keyframe half: insert, update ⇄ BA over the window, turn check, culling."""
-    buf, history, align, T_kf, pred, replaced, cull, ok, code, cost, prior_on = _keyframe(
-        pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence
-    )
-    return buf, history, align, T_kf, pred.T_world_cam, pred.used_grp, replaced, cull, ok, code, cost, prior_on
+    return _keyframe(pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence)
 
 
-def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision):
+def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
     """The non-keyframe half: the tracked pose, the buffer unchanged."""
     f = jnp.asarray(False)
-    return (state.buf, state.history, state.route_align, d.T_track, d.T_pred, f, f, f, d.track_ok, d.track_code,
-            jnp.zeros((), d.flow_mag.dtype), d.track_prior_on)  # fmt: skip
+    return Branch(state.buf, state.edges, state.history, state.route_align, d.T_track, d.T_pred, f, f, f, d.track_ok, d.track_code,
+                  jnp.zeros((), d.flow_mag.dtype), d.track_prior_on)  # fmt: skip
 
 
-def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, FrameOutput]:
+def finish(state: State, frame: FrameData, d: Decision, branch: Branch) -> tuple[State, FrameOutput]:
     """Assemble the new state and the frame's output from either branch's result."""
-    buf, history, align, T_new, T_predicted, used_grp, replaced, culled, ok, code, cost, prior_on = branch
+    b = branch
+    buf, history, align, T_new, T_predicted = b.buf, b.history, b.route_align, b.T_world_cam, b.T_predicted
+    used_grp, replaced, culled, ok, code, cost, prior_on = b.used_grp, b.replaced, b.culled, b.ok, b.code, b.cost, b.prior_on
     bad, is_kf, dec = d.bad, d.is_kf, d.dec
     T_new = _se3_where(bad | ~_finite_se3(T_new), d.T_pred, T_new)
     T_new = _se3_where(_finite_se3(T_new), T_new, state.T_world_cam)
@@ -563,6 +611,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch) -> tuple[State, 
 
     new_state = State(
         buf=buf,
+        edges=b.edges,
         T_world_cam=T_new,
         T_prev=state.T_world_cam,
         t_frame=jnp.asarray(frame.t, state.t_frame.dtype),
