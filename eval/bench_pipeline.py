@@ -16,10 +16,16 @@
 4. **Memory** — peak RSS of a run over `--rss-frames` (default 1000 and 4000) frames of an
    analytic-world sequence, each in a fresh subprocess; the ratio must be ≤ 1.05 (the
    state is fixed-size and frames stream: memory is O(1) in sequence length).
+6. **Real sequence** — `configs/mds.yaml` (its own working resolution) on `--real-seq`
+   (default ../shared/data/kitti_clip) through `jaxloc eval --repeats K` (repeat k starts
+   k frames later, with sensor-level noise): the median and range of ms/frame (keyframes
+   included, compile excluded), frames/s and ATE; with `--real-compare KEY=VALUE ...` the
+   same for the config with those overrides, the reference a change is measured against.
 
     .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
         [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
         [--compile-only [--compile-seq DIR]]
+        [--real-only [--real-seq DIR] [--real-repeats 5] [--real-compare KEY=VALUE ...]]
 
 ``--rss-only`` runs part 4 alone (the learned source's 5 000 frames take hours on CPU;
 the speed parts are not needed for the memory figure).
@@ -153,6 +159,11 @@ def main() -> None:
     ap.add_argument("--compile-only", action="store_true", help="only the compile-cache part (5)")
     ap.add_argument("--compile-seq", default=str(ROOT.parent / "shared" / "data" / "kitti_clip"))
     ap.add_argument("--rss-only", action="store_true", help="only the peak-RSS part (4), for either source")
+    ap.add_argument("--real-only", action="store_true", help="only the real-sequence part (6)")
+    ap.add_argument("--real-seq", default=str(ROOT.parent / "shared" / "data" / "kitti_clip"))
+    ap.add_argument("--real-repeats", type=int, default=5)
+    ap.add_argument("--real-compare", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0)")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -171,6 +182,13 @@ def main() -> None:
             report.pop(k)
         report.update(config="configs/mds.yaml", sequence=args.compile_seq)
         _compile(args, report)
+        print(json.dumps(report))
+        return
+    if args.real_only:
+        for k in ("source", "resolution"):
+            report.pop(k)
+        report.update(config="configs/mds.yaml", sequence=args.real_seq, repeats=args.real_repeats)
+        _real(args, report)
         print(json.dumps(report))
         return
     if not args.rss_only:
@@ -235,6 +253,64 @@ def _compile(args, report: dict) -> None:
             report[f"compile_s_{k}_run"] = m["compile_s"]
             report[f"ms_per_frame_{k}_run"] = m["ms_per_frame"]
             print(f"{k} run: compile {m['compile_s']:.1f} s, {m['ms_per_frame']:.1f} ms/frame, ATE {m['ate_m']:.4f} m")
+
+
+def _real(args, report: dict) -> None:
+    """Part 6: the shipped config on a real sequence, K perturbed repeats, medians."""
+    import csv
+
+    variants = [("shipped", [])] + ([("compare", list(args.real_compare))] if args.real_compare else [])
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, sets in variants:
+            out = os.path.join(tmp, name)
+            cmd = [sys.executable, "-m", "jaxloc", "eval", args.real_seq, "--configs", str(ROOT / "configs" / "mds.yaml"),
+                   "--thresholds", "2.4", "--repeats", str(args.real_repeats), "--no-plots", "--no-progress", "--out", out]  # fmt: skip
+            for kv in sets:
+                cmd += ["--set", kv]
+            subprocess.run(cmd, check=True, capture_output=True)
+            with open(os.path.join(out, "results.csv"), newline="") as f:
+                rows = list(csv.DictReader(f))
+            ms = np.array([float(r["ms_per_frame"]) for r in rows])
+            ate = np.array([float(r["ate_m"]) for r in rows])
+            kf = np.array([float(r["keyframes"]) / float(r["frames"]) for r in rows])
+            report[f"real_{name}"] = {"set": sets, "ms_per_frame": ms.tolist(), "ate_m": ate.tolist(),
+                                      "median_ms_per_frame": float(np.median(ms)), "median_frames_per_s": float(1000.0 / np.median(ms)),
+                                      "median_ate_m": float(np.median(ate)), "keyframe_fraction": float(np.median(kf))}  # fmt: skip
+            label = " ".join(sets) or "configs/mds.yaml"
+            print(f"{label}: {np.median(ms):.1f} ms/frame ({ms.min():.1f}-{ms.max():.1f}), {1000.0 / np.median(ms):.2f} frames/s, "
+                  f"ATE median {np.median(ate):.3f} m ({ate.min():.3f}-{ate.max():.3f}), keyframes {np.median(kf):.2f} of frames, "
+                  f"{len(rows)} runs")  # fmt: skip
+    for name, sets in variants:  # per frame, in this process: a keyframe against a tracked frame
+        split = _frame_split(args.real_seq, sets)
+        report[f"real_{name}"].update(split)
+        print(f"{' '.join(sets) or 'configs/mds.yaml'}: a keyframe {split['keyframe_ms']:.1f} ms, a tracked frame "
+              f"{split['tracked_ms']:.1f} ms (medians over one run, the compile excluded)")
+    if args.real_compare:
+        a, b = report["real_shipped"], report["real_compare"]
+        report["real_ate_change_pct"] = 100.0 * (a["median_ate_m"] / b["median_ate_m"] - 1.0)
+        print(f"shipped vs {' '.join(args.real_compare)}: ATE {report['real_ate_change_pct']:+.1f} %, "
+              f"{b['median_ms_per_frame'] / a['median_ms_per_frame']:.2f}x the frame rate")
+
+
+def _frame_split(seq_dir: str, sets: list[str]) -> dict:
+    """Median wall time of a keyframe and of a tracked frame (the loop driver hands each
+    frame out when it is done; the first run compiles, the second is timed)."""
+    from jaxloc.compile_cache import enable_compile_cache
+    from jaxloc.slam import load_method_config, open_for_method, run_sequence
+
+    enable_compile_cache()
+    cfg = load_method_config(ROOT / "configs" / "mds.yaml", sets)
+    for _ in range(2):
+        stamps, kf = [], []
+
+        def on_chunk(t, o):
+            stamps.append(time.perf_counter())
+            kf.extend(np.asarray(o["is_keyframe"]).reshape(-1).tolist())
+
+        run_sequence(open_for_method(seq_dir, cfg), cfg, on_chunk=on_chunk)
+    dt = np.diff(np.array(stamps)) * 1000.0
+    is_kf = np.array(kf[1:], bool)
+    return {"keyframe_ms": float(np.median(dt[is_kf])), "tracked_ms": float(np.median(dt[~is_kf]))}
 
 
 def _rss(args, cache: pathlib.Path, report: dict) -> None:

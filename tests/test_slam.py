@@ -263,10 +263,10 @@ def test_active_keyframes_update_few_edges_and_keep_the_rest(world):
     window's update runs on 7 of the 19 edges (counted while tracing)."""
     import dataclasses
 
-    _, _, frames, pipe_full = world
+    _, _, frames, _ = world
     # a cull threshold above the keyframes' mutual flow (~0.9): most previous keyframes are culled
-    full = dataclasses.replace(CFG, frontend=dataclasses.replace(CFG.frontend, cull_threshold=2.0))
-    _, o_full = _run(pipe_full, frames, full)
+    full = dataclasses.replace(CFG, frontend=dataclasses.replace(CFG.frontend, cull_threshold=2.0, active_keyframes=0))
+    _, o_full = _run(slam.make_pipeline(full, _rig()), frames, full)
     cfg = dataclasses.replace(full, frontend=dataclasses.replace(full.frontend, active_keyframes=1))
     pipe = slam.make_pipeline(cfg, _rig())
     params, route = cfg.to_params(), grp.empty_route()

@@ -11,6 +11,7 @@ name: MDS
 frontend:
   prediction_init: always
   keyframe_init: previous_keyframe
+  active_keyframes: 0  # DROID-SLAM's frontend revises every edge of the window at every keyframe
 grp:
   enabled: false
 heuristics:

@@ -10,6 +10,7 @@ name: MDS+CGRP+H
 frontend:
   prediction_init: always
   keyframe_init: previous_keyframe
+  active_keyframes: 0  # DROID-SLAM's frontend revises every edge of the window at every keyframe
 grp:
   enabled: true
   conservative: true

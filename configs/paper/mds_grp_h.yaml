@@ -9,6 +9,7 @@ name: MDS+GRP+H
 frontend:
   prediction_init: always
   keyframe_init: previous_keyframe
+  active_keyframes: 0  # DROID-SLAM's frontend revises every edge of the window at every keyframe
 grp:
   enabled: true
   curvature_baseline_m: 8.0  # curvature over >= 8 m of keyframes (see GrpConfig); 0 = the last three

@@ -114,7 +114,7 @@ class FrontendConfig:
 
     buffer_size: int = static_field(8)
     edge_radius: int = static_field(2)
-    active_keyframes: int = static_field(0)
+    active_keyframes: int = static_field(1)
     stereo_edges: bool = static_field(True)
     update_iters: int = static_field(3)
     ba_steps: int = static_field(2)
