@@ -7,7 +7,9 @@
    difference per frame in ms and in % of the MDS step.
 3. **Profile** — time of the step's parts, each compiled on its own at the same shapes:
    encoder (features + context of a stereo pair), correlation pyramid (one edge),
-   update (one iteration, one edge), motion-only BA (tracking), windowed BA (K
+   update (one iteration, one edge; and over the edges a keyframe updates, alone and
+   with the next frame's encoder dispatched beside it, which shows whether overlapping
+   the two would use a free core), motion-only BA (tracking), windowed BA (K
    keyframes, 2 LM updates), bookkeeping (the rest of a frame, by difference).
 5. **Compile cache** — `jaxloc run` of configs/mds.yaml twice, each in a fresh process,
    on `--compile-seq` (default ../shared/data/kitti_clip) with an empty persistent cache
@@ -109,8 +111,7 @@ def _profile(cfg, seq) -> dict:
 
     from jaxloc import ba
     from jaxloc.geometry import pixel_grid
-    from jaxloc.slam import make_pipeline
-    from jaxloc.slam import LearnedSource
+    from jaxloc.slam import LearnedSource, active_edge_count, make_pipeline
 
     pipe = make_pipeline(cfg, seq.rig)
     src = pipe.source
@@ -119,13 +120,23 @@ def _profile(cfg, seq) -> dict:
     res = {}
     if isinstance(src, LearnedSource):
         m = src.model
-        res["encoder_ms"] = _time(eqx.filter_jit(lambda a, b: (m.encode_features(jnp.stack([a, b])), m.encode_context(a[None]))), left, right)
+        encode = eqx.filter_jit(lambda a, b: (m.encode_features(jnp.stack([a, b])), m.encode_context(a[None])))
+        res["encoder_ms"] = _time(encode, left, right)
         f = m.encode_features(jnp.stack([left, right]))
         res["correlation_ms"] = _time(eqx.filter_jit(lambda a, b: m.corr_pyramid(a[None], b[None])), f[0], f[1])
         pyr = m.corr_pyramid(f[0][None], f[1][None])
         net, inp = m.encode_context(left[None])
         grid = pixel_grid(h, w)
-        res["update_ms"] = _time(eqx.filter_jit(lambda p, n, i, c: m.update_step(p, n, i, grid, c)), pyr, net, inp, grid[None])
+        update = eqx.filter_jit(lambda p, n, i, c: m.update_step(p, n, i, grid, c))
+        res["update_ms"] = _time(update, pyr, net, inp, grid[None])
+        # one iteration over the edges a keyframe updates, and the same with the next
+        # frame's encoder dispatched beside it: well below the sum, overlapping them pays
+        fe = cfg.frontend
+        n_act = active_edge_count(fe.buffer_size, fe.edge_radius, fe.stereo_edges, fe.active_keyframes)
+        many = lambda x: jnp.broadcast_to(x, (n_act,) + x.shape[1:])  # noqa: E731
+        edges = (m.corr_pyramid(many(f[0][None]), many(f[1][None])), many(net), many(inp), many(grid[None]))
+        res["update_keyframe_edges_ms"] = _time(update, *edges)
+        res["encoder_beside_update_ms"] = _time(lambda: (update(*edges), encode(left, right)))
     K = cfg.frontend.buffer_size
     E = len(pipe.ii)
     poses = jaxlie.SE3.exp(jnp.zeros((K, 6)).at[:, 2].set(jnp.arange(K) * 0.5))
@@ -235,7 +246,7 @@ def _speed(args, seq_dir: pathlib.Path, report: dict) -> None:
         prof = _profile(cfg, open_for_method(seq_dir, cfg))
         print("profile (ms, each part compiled alone):")
         for k, v in prof.items():
-            print(f"  {k:16s} {v:8.2f}")
+            print(f"  {k:26s} {v:8.2f}")
         report["profile_ms"] = prof
 
 
@@ -276,20 +287,23 @@ def _real(args, report: dict) -> None:
             report[f"real_{name}"] = {"set": sets, "ms_per_frame": ms.tolist(), "ate_m": ate.tolist(),
                                       "median_ms_per_frame": float(np.median(ms)), "median_frames_per_s": float(1000.0 / np.median(ms)),
                                       "median_ate_m": float(np.median(ate)), "keyframe_fraction": float(np.median(kf))}  # fmt: skip
-            label = " ".join(sets) or "configs/mds.yaml"
-            print(f"{label}: {np.median(ms):.1f} ms/frame ({ms.min():.1f}-{ms.max():.1f}), {1000.0 / np.median(ms):.2f} frames/s, "
+            print(f"{_label(sets)}: {np.median(ms):.1f} ms/frame ({ms.min():.1f}-{ms.max():.1f}), {1000.0 / np.median(ms):.2f} frames/s, "
                   f"ATE median {np.median(ate):.3f} m ({ate.min():.3f}-{ate.max():.3f}), keyframes {np.median(kf):.2f} of frames, "
                   f"{len(rows)} runs")  # fmt: skip
     for name, sets in variants:  # per frame, in this process: a keyframe against a tracked frame
         split = _frame_split(args.real_seq, sets)
         report[f"real_{name}"].update(split)
-        print(f"{' '.join(sets) or 'configs/mds.yaml'}: a keyframe {split['keyframe_ms']:.1f} ms, a tracked frame "
+        print(f"{_label(sets)}: a keyframe {split['keyframe_ms']:.1f} ms, a tracked frame "
               f"{split['tracked_ms']:.1f} ms (medians over one run, the compile excluded)")
     if args.real_compare:
         a, b = report["real_shipped"], report["real_compare"]
         report["real_ate_change_pct"] = 100.0 * (a["median_ate_m"] / b["median_ate_m"] - 1.0)
-        print(f"shipped vs {' '.join(args.real_compare)}: ATE {report['real_ate_change_pct']:+.1f} %, "
+        print(f"shipped vs {_label(args.real_compare)}: ATE {report['real_ate_change_pct']:+.1f} %, "
               f"{b['median_ms_per_frame'] / a['median_ms_per_frame']:.2f}x the frame rate")
+
+
+def _label(sets: list[str]) -> str:
+    return " ".join(sets) or "configs/mds.yaml"
 
 
 def _frame_split(seq_dir: str, sets: list[str]) -> dict:

@@ -11,6 +11,7 @@ GRP anticipation and keyframe heuristics as configured transitions.
 
 from jaxloc.slam._buffer import (
     KeyframeBuffer as KeyframeBuffer,
+    active_edge_count as active_edge_count,
     buffer_init as buffer_init,
     buffer_insert as buffer_insert,
     buffer_remove as buffer_remove,

@@ -433,9 +433,11 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         score = jnp.where(~have, 3 * K, jnp.where(recent, 2 * K, 0)) + newest
         _, act = jax.lax.top_k(jnp.where(edge_on, score, -1), n_act)
         is_act = jnp.zeros(E, bool).at[act].set(True)
-    else:
-        kept, have, act, is_act = None, jnp.zeros(E, bool), jnp.arange(E), jnp.ones(E, bool)
-    ii_a, jj_a, st_a = (ii[act], jj[act], st[act]) if kept is not None else (ii, jj, st)
+        pick = lambda x: x[act]  # noqa: E731
+    else:  # every edge: no gather, so the full update is bitwise the step it always was
+        kept, have, is_act = None, jnp.zeros(E, bool), jnp.ones(E, bool)
+        pick = lambda x: x  # noqa: E731
+    ii_a, jj_a, st_a = pick(ii), pick(jj), pick(st)
     edges = pipe.source.init_edges(_take1(buf.feats, ii_a), _take1(buf.feats, jj_a), st_a, ii_a)
     free = buf.valid & (jnp.arange(K) > 0)  # gauge: the oldest keyframe in the window is held
     if pipe.prior.enabled:  # ... or anchored (the soft gauge, see _route_prior)
@@ -451,7 +453,7 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     def body(carry, _):
         T, inv, edges, target, _rev, _ok, _code, _cost, _on = carry
         coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
-        edges, rev_a = pipe.source.update(edges, coords1[act] if kept is not None else coords1, target)
+        edges, rev_a = pipe.source.update(edges, pick(coords1), target)
         rev = revise(rev_a)
         w = rev.confidence * edge_on[:, None, None] * _robust_weight(cfg, rev.target, coords1)
         weight = jnp.repeat(w[..., None], 2, axis=-1)
