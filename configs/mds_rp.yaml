@@ -8,5 +8,5 @@ route_prior:
 heuristics:
   # not enabled; the route prior reads its confidence bounds (calibrated to this
   # network, see mds_cgrp_h.yaml) to weigh the route more where the images say less
-  confidence_low: 0.015
-  confidence_high: 0.038
+  confidence_low: 0.021
+  confidence_high: 0.053

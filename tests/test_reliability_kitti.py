@@ -22,13 +22,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     """The learned MDS on the KITTI clip with frames 20-29 repeating frame 19 (the camera
-    stalled for 1 s at ~12 m/s): ATE within 1.5× the run on the real frames (measured:
-    0.866 m against 0.673 m; without stall detection 3.45 m, 5×). The bound is the
-    spread's, not one run's: over 5 perturbed runs (`jaxloc eval --repeats 5`) the
-    stalled clip scores 0.64-0.88 m against the real clip's 0.67-0.71 m, and 0.56-0.79
-    against 0.69-0.79 m with every window edge updated at every keyframe
-    (docs/results.md, "Where the learned VO's frame time goes"). A stall from frame 1 on
-    is not covered: the motion model has seen no motion yet, so it cannot carry the pose."""
+    stalled for 1 s at ~12 m/s): ATE within 1.75× the run on the real frames (measured
+    with the shipped weights: 0.643 m against 0.396 m; without stall detection 3.51 m,
+    8.9×). The bound is the spread's, not one run's: over 5 perturbed runs (`jaxloc eval
+    --repeats 5`) the stalled clip scores 0.35-0.64 m against the real clip's 0.38-0.47 m
+    (worst over best: 1.68×), and 3.34-3.55 m with `frontend.stall_max_diff: 0`
+    (docs/results.md, "Real images"). A stall from frame 1 on is not covered: the motion
+    model has seen no motion yet, so it cannot carry the pose."""
     from jaxloc.slam import load_method_config
     from jaxloc.slam import open_for_method, run_method
 
@@ -47,7 +47,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
         m[name] = run_method(open_for_method(path, cfg), cfg, tmp_path / name)
     print({k: (v["ate_m"], v["stalled_frames"]) for k, v in m.items()})
     assert m["real"]["stalled_frames"] == 0 and m["stalled"]["stalled_frames"] == 10
-    assert m["stalled"]["ate_m"] <= 1.5 * m["real"]["ate_m"]
+    assert m["stalled"]["ate_m"] <= 1.75 * m["real"]["ate_m"]
     # The real run is the shipped method on real images; refactors must not move it.
     # tests/fixtures/kitti_clip_mds.tum is `jaxloc run ../shared/data/kitti_clip --config
     # configs/mds.yaml`; bitwise equal on the machine that wrote it, 1e-4 m allows another

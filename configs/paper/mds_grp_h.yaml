@@ -18,5 +18,5 @@ heuristics:
   enabled: true
   # calibrated to this network (paper: 0.04 / 0.1 on DROID-SLAM's confidence):
   #   .venv/bin/python train/calibrate_heuristics.py  -> confidence_high = p10 of clear pairs, low = 0.4 x high
-  confidence_low: 0.015
-  confidence_high: 0.038
+  confidence_low: 0.021
+  confidence_high: 0.053

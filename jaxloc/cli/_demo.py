@@ -72,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
     cdir = _configs_dir(args.configs_dir)
     source = args.source
     if source == "learned" and not weights_available():
-        print("jaxloc: warning: network weights (jaxloc/net/weights/small.eqx) not found or unreadable; "
+        from jaxloc.net import default_weights_path
+
+        print(f"jaxloc: warning: network weights ({default_weights_path()}) not found or unreadable; "
               "running with the oracle source (ground-truth flow) instead", file=sys.stderr)  # fmt: skip
         source = "oracle"
     t0 = time.perf_counter()

@@ -24,7 +24,7 @@ from jaxloc.net._model import CorrespondenceNet
 
 __all__ = ["save_weights", "load_weights", "metadata_path", "default_weights_path", "load_default", "DEFAULT_WEIGHTS"]
 
-DEFAULT_WEIGHTS = "small"
+DEFAULT_WEIGHTS = "real_ms"
 _WEIGHTS_DIR = pathlib.Path(__file__).resolve().parent / "weights"
 
 
