@@ -160,6 +160,29 @@ def test_padding_frames_do_not_change_the_state(world, oracle_run):
     assert not np.asarray(o2.is_keyframe).any()
 
 
+def test_the_loop_computes_a_chunks_padding_once_and_matches_the_scan(world):
+    """A chunk whose tail is padding (the last present frame repeated, `present` False):
+    the host loop steps the first padding frame and reuses its output for the rest; the
+    scan steps every one. State and every output agree, padding included."""
+    _, _, frames, pipe = world
+    n_real = CHUNK - 6
+    idx = np.minimum(np.arange(CHUNK), n_real - 1)
+    chunk = jax.tree.map(lambda x: x[idx], frames)
+    chunk = slam.FrameData(chunk.left, chunk.right, chunk.t, jnp.arange(CHUNK) < n_real, chunk.gt_pose, chunk.gt_invdepth)
+    state0 = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
+    params, route = CFG.to_params(), grp.empty_route()
+    s_loop, o_loop = slam.run_frames(pipe, params, route, state0, chunk, driver="loop")
+    s_scan, o_scan = slam.run_frames(pipe, params, route, state0, chunk, driver="scan")
+    o_loop, o_scan = slam.outputs_to_numpy(o_loop), slam.outputs_to_numpy(o_scan)
+    assert not o_loop["present"][n_real:].any() and o_loop["present"][:n_real].all()
+    for k in o_loop:
+        assert o_loop[k].shape == o_scan[k].shape, k
+        np.testing.assert_array_equal(o_loop[k][n_real:], np.broadcast_to(o_loop[k][n_real], o_loop[k][n_real:].shape), err_msg=k)  # one padding output, repeated
+        np.testing.assert_allclose(np.asarray(o_loop[k], float), np.asarray(o_scan[k], float), atol=1e-4, err_msg=k)
+    for a, b in zip(jax.tree.leaves(s_loop), jax.tree.leaves(s_scan)):
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), atol=1e-4)
+
+
 def test_scan_driver_equals_host_loop(world, oracle_run):
     """The one-scan driver (accelerators) and the per-frame host loop (CPU) run the same step."""
     _, _, frames, pipe = world

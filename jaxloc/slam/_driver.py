@@ -82,9 +82,20 @@ def _loop_chunk(pipe: Pipeline, params: MethodParams, route: Route, state: State
     # device arrays per frame grew the process by ~24 KB/frame (RSS 1000 → 4000 frames
     # 1116 → 1211 MB; host-side: 1179 → 1133 MB, eval/bench_pipeline.py).
     host = jax.device_get(frames)
+    present = np.asarray(host.present)
     outs = []
+    padded = None  # the output of the chunk's first padding frame
     for k in range(host.t.shape[0]):
+        # A padding frame is the identity on the state and repeats the chunk's last frame,
+        # so every padding frame's output equals the first one's: the loop computes it once
+        # (the scan driver must step them all). On a 51-frame clip in chunks of 32 that is
+        # 13 steps of ~30 ms saved, 7 ms/frame.
+        if not present[k] and padded is not None:
+            outs.append(padded)
+            continue
         state, o = _step_host(pipe, params, route, state, jax.tree.map(lambda x: x[k], host))
+        if not present[k]:
+            padded = o
         if on_frame is not None:  # the frame is final now: hand it out before the next one
             o = jax.device_get(o)
             on_frame(k, o)
