@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import sys
 
 import jax.numpy as jnp
 import jaxlie
@@ -203,3 +204,62 @@ def test_run_logs_a_rerun_recording(seq_dir, tmp_path, capsys):
     # depth points sit in front of their keyframe: inside the drive's neighbourhood
     pts = np.asarray(batches["world/keyframe_depth"][-1].column("Points3D:positions").to_pylist()[-1])
     assert len(pts) > 50 and np.isfinite(pts).all()
+    # the recording opens with its own layout: a blueprint store of the same application
+    # whose views look at the world, the image, the three series groups and the events
+    reader = rr.chunk.RrdReader(rrd)
+    (rec,), (bp,) = reader.recordings(), reader.blueprints()
+    assert rec.application_id == bp.application_id == "jaxloc"
+    origins = []
+    for ch in reader.stream(store=bp):
+        b = ch.to_record_batch()
+        if "ViewBlueprint:space_origin" in b.schema.names:
+            origins += [o[0] for o in b.column("ViewBlueprint:space_origin").to_pylist()]
+    assert sorted(origins) == ["events", "flags", "plots", "plots", "world", "world/camera/image"]
+
+
+def _vulkan_device() -> bool:
+    """A Vulkan driver is installed (a GPU's, or Mesa's software llvmpipe): the viewer draws through it."""
+    return any(pathlib.Path(d).glob("*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
+
+
+@pytest.mark.skipif(not _vulkan_device(), reason="Rerun's viewer draws through Vulkan (no driver; Debian: mesa-vulkan-drivers)")
+def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys):
+    """eval/rerun_screenshot.py on a small recording: a PNG of the viewer's size at the
+    last frame, its image view showing the logged image; bad input is one line, exit 2."""
+    rr = pytest.importorskip("rerun", reason="the Rerun log needs jaxloc[viz] (rerun-sdk)")
+    import cv2
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "eval"))
+    import rerun_screenshot
+
+    from jaxloc.viz import rerun_blueprint
+
+    rrd = tmp_path / "small.rrd"
+    rec = rr.RecordingStream("jaxloc")
+    rec.save(str(rrd), default_blueprint=rerun_blueprint())
+    stripes = np.zeros((48, 160), np.uint8)
+    stripes[:, ::16] = 255  # vertical white lines every 16 px on black
+    for k in range(5):
+        rec.set_time("frame", sequence=k)
+        rec.log("world/camera/image", rr.Image(stripes if k == 4 else np.zeros_like(stripes)))
+        rec.log("plots/confidence", rr.Scalars(0.05 + 0.01 * k))
+    rec.flush()
+    rec.disconnect()
+    out, first = tmp_path / "shot.png", tmp_path / "first.png"
+    assert rerun_screenshot.main([str(rrd), "--out", str(out), "--width", "800", "--height", "500"]) == 0
+    assert "frame 4" in capsys.readouterr().out
+    assert rerun_screenshot.main([str(rrd), "--out", str(first), "--frame", "0", "--width", "800", "--height", "500"]) == 0
+    shot, black = (cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in (out, first))
+    assert shot.shape[1] in (800, 1600) and shot.shape[0] * 8 == shot.shape[1] * 5  # points, or pixels at 2x
+    # at frame 4 the image view shows the stripes, at frame 0 the black image: the right
+    # column gains white pixels, at least a tenth of a stripe image's white share of a
+    # 1/5-height panel (the rest of the viewer is the same in both)
+    white = [(img[:, img.shape[1] * 3 // 5 :] > 200).sum() for img in (shot, black)]
+    panel = shot.shape[0] // 5 * (shot.shape[1] * 2 // 5)
+    assert white[0] - white[1] > 0.1 * panel / 16, white
+    for bad, problem in ((tmp_path / "missing.rrd", "no such recording"),):
+        assert rerun_screenshot.main([str(bad), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"jaxloc: error: {bad}: {problem}") and len(err.strip().splitlines()) == 1
+    assert rerun_screenshot.main([str(rrd), "--out", str(out), "--frame", "9"]) == 2
+    assert "outside the recording's 0..4" in capsys.readouterr().err

@@ -8,4 +8,4 @@
 """
 
 from jaxloc.viz._figure import Track as Track, driven_extent as driven_extent, save_figure as save_figure, trajectory_figure as trajectory_figure
-from jaxloc.viz._rerun import ENTITY_PATHS as ENTITY_PATHS, RerunLog as RerunLog
+from jaxloc.viz._rerun import ENTITY_PATHS as ENTITY_PATHS, RerunLog as RerunLog, rerun_blueprint as rerun_blueprint

@@ -4,7 +4,9 @@ Nothing here runs inside the jitted step: :func:`jaxloc.slam.run_sequence` hands
 chunk's per-frame outputs (``on_chunk``) and the state after the chunk (``on_state``)
 to :class:`RerunLog`, which logs them on the timelines ``frame`` (sequence index) and
 ``time`` (s since the first frame). World axes are the left camera's of frame 0
-(x right, y down, z forward: ``ViewCoordinates.RDF``).
+(x right, y down, z forward: ``ViewCoordinates.RDF``). The recording carries its
+default layout (:func:`rerun_blueprint`), so a viewer opens it as a dashboard, not as one
+tab per entity root.
 
 Entity paths (one row per frame unless noted):
 
@@ -29,13 +31,24 @@ import numpy as np
 
 from jaxloc.errors import JaxlocError
 
-__all__ = ["RerunLog", "ENTITY_PATHS"]
+__all__ = ["RerunLog", "ENTITY_PATHS", "rerun_blueprint"]
 
 ENTITY_PATHS = (
     "world/camera", "world/camera/image", "world/estimate", "world/ground_truth", "world/route",
     "world/keyframes", "world/keyframe_depth", "plots/confidence", "plots/threshold", "plots/flow",
     "flags/keyframe", "flags/used_grp", "flags/replaced", "flags/culled", "flags/low_confidence", "flags/ba_failed", "events",
 )  # fmt: skip
+_SERIES = (
+    ("plots/confidence", (40, 170, 110), "confidence"),
+    ("plots/flow", (60, 120, 220), "mean flow"),
+    ("plots/threshold", (230, 140, 20), "keyframe threshold"),
+    ("flags/keyframe", (120, 120, 120), "keyframe"),
+    ("flags/used_grp", (40, 170, 220), "GRP prediction"),
+    ("flags/replaced", (230, 60, 60), "turn replaced"),
+    ("flags/culled", (170, 110, 220), "culled"),
+    ("flags/low_confidence", (230, 190, 30), "low-confidence mode"),
+    ("flags/ba_failed", (200, 0, 0), "BA failed"),
+)
 _FLAGS = {"keyframe": "is_keyframe", "used_grp": "used_grp", "replaced": "replaced", "culled": "culled"}
 # Trajectory strips are re-logged whole each frame; past this many frames only every
 # k-th frame is (a 4000-frame drive would otherwise log 4000²/2 points, ~100 MB).
@@ -43,6 +56,33 @@ _STRIP_FRAMES = 500
 # Depth points farther than this (m) are dropped: at 1/8 resolution a far pixel's depth
 # is a guess, and a few stray points at 1 km flatten the view.
 _MAX_DEPTH_M = 80.0
+
+
+def rerun_blueprint():
+    """The layout a jaxloc recording opens with: the world in 3-D beside the left image,
+    the confidence, the flow against its keyframe threshold, the 0/1 flags and the events.
+
+    Without it the viewer's heuristic puts every entity root in its own tab and plots
+    the 0.02-0.1 confidence on the same axis as the 1.8-2.4 px threshold, a flat line.
+    """
+    _rr()
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="world: estimate (red), ground truth (white), route (grey), window (blue), depth"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="world/camera/image", name="left image"),
+                rrb.TimeSeriesView(origin="plots", contents="plots/confidence", name="confidence"),
+                rrb.TimeSeriesView(origin="plots", contents=["plots/flow", "plots/threshold"], name="flow vs keyframe threshold (px)"),
+                rrb.TimeSeriesView(origin="flags", name="flags (0/1)"),
+                rrb.TextLogView(origin="events", name="events"),
+                row_shares=[3, 2, 2, 2, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
 
 
 def _rr():
@@ -81,7 +121,7 @@ class RerunLog:
             sinks.append(rr.GrpcSink())
         if not sinks:
             raise ValueError("give an .rrd path, spawn=True, or both")
-        self.rec.set_sinks(*sinks)
+        self.rec.set_sinks(*sinks, default_blueprint=rerun_blueprint())
         self.rec.send_recording_name(name)
         self._n = 0
         self._est: list[np.ndarray] = []
@@ -105,9 +145,12 @@ class RerunLog:
         fx, fy, cx, cy = (float(np.asarray(v)) for v in (cam.fx, cam.fy, cam.cx, cam.cy))
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
         self._log("world/camera/image", rr.Pinhole(image_from_camera=K, resolution=[self.seq.width, self.seq.height]), static=True)
+        # series styles: without them the viewer gives flow and threshold one colour
+        for path, colour, label in _SERIES:
+            self._log(path, rr.SeriesLines(colors=[colour], names=[label]), static=True)
         if route_xz is not None:
             r = np.asarray(route_xz, np.float64)
-            self._log("world/route", rr.LineStrips3D([np.stack([r[:, 0], np.zeros(len(r)), r[:, 1]], 1)], colors=[[160, 160, 160]], radii=[0.3]), static=True)
+            self._log("world/route", rr.LineStrips3D([np.stack([r[:, 0], np.zeros(len(r)), r[:, 1]], 1)], colors=[[90, 90, 90]], radii=[0.3]), static=True)
 
     def on_chunk(self, times: np.ndarray, o: dict[str, np.ndarray]) -> None:
         """Log a chunk's frames (the ``on_chunk`` callback of ``run_sequence``)."""
@@ -126,7 +169,7 @@ class RerunLog:
             if k % self.every == 0 or k == len(self.seq) - 1:
                 self._log("world/estimate", rr.LineStrips3D([np.asarray(self._est)], colors=[[220, 40, 40]], radii=[0.08]))
                 if self.gt is not None:
-                    self._log("world/ground_truth", rr.LineStrips3D([self.gt[: k + 1]], colors=[[20, 20, 20]], radii=[0.08]))
+                    self._log("world/ground_truth", rr.LineStrips3D([self.gt[: k + 1]], colors=[[245, 245, 245]], radii=[0.08]))
             for name in ("confidence", "threshold", "flow"):
                 self._log(f"plots/{name}", rr.Scalars(float(o[name][j])))
             for name, key in _FLAGS.items():

@@ -1,0 +1,104 @@
+"""A screenshot of a jaxloc Rerun recording in Rerun's own viewer, at a chosen frame.
+
+    .venv/bin/python eval/rerun_screenshot.py RUN.rrd --out docs/figures/rerun_demo_heavy_rain.png [--frame K]
+
+Rerun's viewer (``rerun``, from rerun-sdk) is started headless (``rerun.Viewer.spawn(
+headless=True)``: no window, no X server) and opens the recording with the layout it
+carries (:func:`jaxloc.viz.rerun_blueprint`); the time cursor goes to frame `--frame`
+(default: the last, so the whole drive shows), and once the viewer reports nothing left
+to load the screenshot is taken and written atomically. The viewer draws through Vulkan:
+without a GPU, a software device such as Mesa's llvmpipe (Debian's
+``mesa-vulkan-drivers``) is enough.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import shutil
+import socket
+import sys
+import time
+
+from jaxloc.errors import JaxlocError
+
+# After the viewer reports the recording loaded, the image and the point cloud are
+# decoded and uploaded on later frames: on llvmpipe (2 cores) the first screenshot 1 s
+# after loading still showed the views' loading marks, 3 s later they were drawn.
+_SETTLE_S = 3.0
+
+
+def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int, frame: int | None, timeout_s: float) -> int:
+    """Draw `rrd` in a headless Rerun viewer of `width` × `height` points, at `frame`
+    (None: the last), and save the PNG to `out`. Returns the frame shown."""
+    try:
+        import rerun as rr
+    except ModuleNotFoundError:
+        raise JaxlocError("rerun", "the screenshot needs rerun-sdk: pip install 'jaxloc[viz]'") from None
+    if not rrd.is_file():
+        raise JaxlocError(rrd, "no such recording")
+    viewer_bin = pathlib.Path(sys.executable).with_name("rerun")
+    viewer_bin = viewer_bin if viewer_bin.exists() else shutil.which("rerun")
+    if viewer_bin is None:
+        raise JaxlocError("rerun", "the viewer executable that comes with rerun-sdk is not on PATH")
+    with socket.socket() as s:  # a free port: a viewer already on 9876 must not get our recording
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
+    os.environ.setdefault("RUST_LOG", "error")  # the viewer logs its start-up to our stderr otherwise
+    try:
+        viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
+                                 extra_args=["--window-size", f"{width}x{height}"])  # fmt: skip
+    except Exception as e:  # no Vulkan device, a viewer that exits at start: one line
+        raise JaxlocError("rerun", f"cannot start the headless viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    try:
+        opened = viewer.open([os.fspath(rrd.resolve())])
+        if not opened.store_ids:
+            raise JaxlocError(rrd, "the viewer opened no recording from it")
+        deadline = time.monotonic() + timeout_s
+        state = viewer.get_state()
+        while state.loading:
+            if time.monotonic() > deadline:
+                raise JaxlocError(rrd, f"the viewer was still loading it after {timeout_s:.0f} s")
+            time.sleep(0.5)
+            state = viewer.get_state()
+        rec = next(r for r in state.recordings if r.store_id == state.active_recording)
+        frames = next((t for t in rec.timelines if t.name == "frame"), None)
+        if frames is None:
+            raise JaxlocError(rrd, "the recording has no 'frame' timeline (not a jaxloc run?)")
+        k = frames.end if frame is None else frame
+        if not frames.start <= k <= frames.end:
+            raise JaxlocError(rrd, f"frame {k} is outside the recording's {frames.start}..{frames.end}")
+        viewer.set_time("frame", sequence=int(k), play_state="paused")
+        time.sleep(_SETTLE_S)
+        png = viewer.take_screenshot()
+    finally:
+        viewer.quit()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    part = out.with_name(out.name + ".partial")
+    part.write_bytes(png)
+    os.replace(part, out)
+    return int(k)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("rrd", type=pathlib.Path, help="a recording from `jaxloc run ... --rerun FILE.rrd`")
+    p.add_argument("--out", type=pathlib.Path, required=True, help="the PNG to write")
+    p.add_argument("--frame", type=int, default=None, help="the frame to show (default: the last)")
+    p.add_argument("--width", type=int, default=1600, help="the viewer's width in points")
+    p.add_argument("--height", type=int, default=1000, help="the viewer's height in points")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the recording to load")
+    a = p.parse_args(argv)
+    try:
+        k = screenshot(a.rrd, a.out, width=a.width, height=a.height, frame=a.frame, timeout_s=a.timeout)
+    except JaxlocError as e:
+        print(f"jaxloc: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {a.out} (frame {k})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
