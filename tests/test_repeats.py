@@ -169,3 +169,42 @@ def test_routed_suite_table_comes_from_the_committed_runs():
         text = (root / doc).read_text()
         for line in lines:
             assert line in text, (doc, line)
+
+
+def test_first_repeat_plans_the_full_evaluations_later_repeats_and_merges(scene, tmp_path, capsys):
+    """`first_repeat` J plans repeats J..K-1 with the perturbations and row indices of the
+    full K-run plan; eval/merge_results.py joins such rows with the earlier repeats'
+    into medians over all of them, and refuses duplicates and uneven repeat sets."""
+    import pathlib
+    import sys
+
+    from jaxloc.errors import JaxlocError
+    from jaxloc.evaluate import load_methods, plan_eval, write_results_csv
+
+    methods = load_methods(["orb-vo"], thresholds=[2.4])
+    full = plan_eval([str(scene)], methods, str(tmp_path / "a"), repeats=5)
+    late = plan_eval([str(scene)], methods, str(tmp_path / "b"), repeats=5, first_repeat=3)
+    assert [t.repeat for t in full] == [0, 1, 2, 3, 4] and [t.repeat for t in late] == [3, 4]
+    assert [t.open_options for t in late] == [t.open_options for t in full[3:]]
+    for bad in (-1, 5):
+        with pytest.raises(JaxlocError, match="--first-repeat"):
+            plan_eval([str(scene)], methods, str(tmp_path / "c"), repeats=5, first_repeat=bad)
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "eval"))
+    import merge_results
+
+    ates = {"MDS": [2.0, 2.4, 1.9, 2.2, 2.1], "MDS+RP+H": [1.0, 1.2, 0.9, 1.1, 1.05]}
+    rows = [_r("rain", m, a[k], k, thr=2.4 if m == "MDS" else None) for m, a in ates.items() for k in range(5)]
+    early, later = tmp_path / "early.csv", tmp_path / "later.csv"
+    write_results_csv(early, [r for r in rows if r["repeat"] < 3])
+    write_results_csv(later, [r for r in rows if r["repeat"] >= 3])
+    assert merge_results.main([str(early), str(later), "--out", str(tmp_path / "m")]) == 0
+    table = (tmp_path / "m" / "table.md").read_text()
+    assert "| MDS | 2.10 [1.90–2.40] |" in table and "| MDS+RP+H | 1.05 [0.900–1.20] |" in table
+    assert "median over 5 repeats" in table
+    assert merge_results.main([str(early), str(early), "--out", str(tmp_path / "n")]) == 2
+    assert "is also in" in capsys.readouterr().err
+    write_results_csv(later, [r for r in rows if r["repeat"] == 3 or (r["repeat"] == 4 and r["method"] == "MDS")])
+    assert merge_results.main([str(early), str(later), "--out", str(tmp_path / "n")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxloc: error: ") and "MDS+RP+H on rain has repeats [0, 1, 2, 3]" in err

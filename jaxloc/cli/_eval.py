@@ -38,6 +38,9 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--repeats", type=int, default=None, metavar="K",
                    help="runs per method and sequence, repeat k starting k frames later with seeded sensor noise; "
                    "table.md shows medians and ranges (default 5 with --suite, else 1)")
+    p.add_argument("--first-repeat", type=int, default=0, metavar="J",
+                   help="run only repeats J..K-1 of --repeats K (to add repeats to an evaluation whose run folders "
+                   "are gone; eval/merge_results.py makes the table of both results.csv)")
     p.add_argument("--noise-dn", type=float, default=None, metavar="DN",
                    help="the repeats' image noise in grey levels of 255 (default 1)")
     p.add_argument("--batch", type=int, default=16, help="configs that share one reading of a sequence (default 16)")
@@ -102,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     repeats = args.repeats if args.repeats is not None else (5 if args.suite else 1)
     noise_dn = args.noise_dn if args.noise_dn is not None else SENSOR_NOISE_DN
     tasks = plan_eval(seqs, methods, str(out), max_batch=args.batch, open_options=opts, names=names,
-                      repeats=repeats, noise_dn=noise_dn)  # fmt: skip
+                      repeats=repeats, noise_dn=noise_dn, first_repeat=args.first_repeat)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     previous: list[dict] = []
     if args.resume:

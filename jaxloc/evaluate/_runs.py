@@ -165,11 +165,15 @@ def plan_eval(
     names: Sequence[str] | None = None,
     repeats: int = 1,
     noise_dn: float = SENSOR_NOISE_DN,
+    first_repeat: int = 0,
 ) -> list[EvalTask]:
     """Check the inputs and group the runs into tasks (sequence-major, then repeat order).
 
     With `repeats` K > 1 every (method, sequence) runs K times, repeat k perturbed as
-    :func:`repeat_options` says; each repeat is its own run folder and result row."""
+    :func:`repeat_options` says; each repeat is its own run folder and result row.
+    `first_repeat` J > 0 plans only repeats J..K-1 (the same perturbations and row
+    indices as in a full K-run evaluation), to add repeats to an evaluation whose run
+    folders are gone: its rows and theirs make the K-run table together."""
     from jaxloc.data import open_sequence
 
     if not seq_dirs:
@@ -178,6 +182,8 @@ def plan_eval(
         raise JaxlocError("--batch", f"must be >= 1, got {max_batch}")
     if repeats < 1:
         raise JaxlocError("--repeats", f"must be >= 1, got {repeats}")
+    if not 0 <= first_repeat < repeats:
+        raise JaxlocError("--first-repeat", f"must be in 0..{repeats - 1} (--repeats {repeats}), got {first_repeat}")
     if not (noise_dn >= 0 and noise_dn < 256):
         raise JaxlocError("--noise-dn", f"must be in [0, 256), got {noise_dn}")
     methods = _label_flags(list(methods))
@@ -201,7 +207,7 @@ def plan_eval(
         for m in methods:
             if m.kind != "orb":
                 groups.setdefault(_group_key(m.cfg), []).append(m)
-        for k in range(repeats):
+        for k in range(first_repeat, repeats):
             opts_k = tuple(sorted({**dict(opts), **repeat_options(k, noise_dn)}.items()))
             rep = k if repeats > 1 else None
             for m in methods:
