@@ -1,9 +1,11 @@
 """A screenshot of a jaxloc Rerun recording in Rerun's own viewer, at a chosen frame.
 
     .venv/bin/python eval/rerun_screenshot.py RUN.rrd --out docs/figures/rerun_demo_heavy_rain.png [--frame K]
+    xvfb-run -a .venv/bin/python eval/rerun_screenshot.py RUN.rrd --windowed --out PNG
 
 Rerun's viewer (``rerun``, from rerun-sdk) is started headless (``rerun.Viewer.spawn(
-headless=True)``: no window, no X server) and opens the recording with the layout it
+headless=True)``: no window, no X server), or with `--windowed` as a window on the
+display (a virtual one under ``xvfb-run``, Debian's xvfb), and opens the recording with the layout it
 carries (:func:`jaxloc.viz.rerun_blueprint`); the time cursor goes to frame `--frame`
 (default: the last, so the whole drive shows), and once the viewer reports nothing left
 to load the screenshot is taken and written atomically. The viewer draws through Vulkan:
@@ -29,9 +31,11 @@ from jaxloc.errors import JaxlocError
 _SETTLE_S = 3.0
 
 
-def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int, frame: int | None, timeout_s: float) -> int:
-    """Draw `rrd` in a headless Rerun viewer of `width` × `height` points, at `frame`
-    (None: the last), and save the PNG to `out`. Returns the frame shown."""
+def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int, frame: int | None, timeout_s: float,
+               windowed: bool = False) -> int:  # fmt: skip
+    """Draw `rrd` in a Rerun viewer of `width` × `height` points (headless, or a window on
+    ``$DISPLAY`` with `windowed`) at `frame` (None: the last), and save the PNG to `out`.
+    Returns the frame shown."""
     try:
         import rerun as rr
     except ModuleNotFoundError:
@@ -42,13 +46,15 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
     viewer_bin = viewer_bin if viewer_bin.exists() else shutil.which("rerun")
     if viewer_bin is None:
         raise JaxlocError("rerun", "the viewer executable that comes with rerun-sdk is not on PATH")
+    if windowed and not os.environ.get("DISPLAY"):
+        raise JaxlocError("--windowed", "no DISPLAY: run it under xvfb-run -a, or leave --windowed out for the headless viewer")
     with socket.socket() as s:  # a free port: a viewer already on 9876 must not get our recording
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
     os.environ.setdefault("RUST_LOG", "error")  # the viewer logs its start-up to our stderr otherwise
     try:
-        viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
+        viewer = rr.Viewer.spawn(headless=not windowed, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
                                  extra_args=["--window-size", f"{width}x{height}"])  # fmt: skip
     except Exception as e:  # no Vulkan device, a viewer that exits at start: one line
         raise JaxlocError("rerun", f"cannot start the headless viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
@@ -90,9 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--width", type=int, default=1600, help="the viewer's width in points")
     p.add_argument("--height", type=int, default=1000, help="the viewer's height in points")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the recording to load")
+    p.add_argument("--windowed", action="store_true", help="a viewer window on $DISPLAY (e.g. under xvfb-run) instead of headless")
     a = p.parse_args(argv)
     try:
-        k = screenshot(a.rrd, a.out, width=a.width, height=a.height, frame=a.frame, timeout_s=a.timeout)
+        k = screenshot(a.rrd, a.out, width=a.width, height=a.height, frame=a.frame, timeout_s=a.timeout, windowed=a.windowed)
     except JaxlocError as e:
         print(f"jaxloc: error: {e}", file=sys.stderr)
         return 2

@@ -223,7 +223,7 @@ def _vulkan_device() -> bool:
 
 
 @pytest.mark.skipif(not _vulkan_device(), reason="Rerun's viewer draws through Vulkan (no driver; Debian: mesa-vulkan-drivers)")
-def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys):
+def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys, monkeypatch):
     """eval/rerun_screenshot.py on a small recording: a PNG of the viewer's size at the
     last frame, its image view showing the logged image; bad input is one line, exit 2."""
     rr = pytest.importorskip("rerun", reason="the Rerun log needs jaxloc[viz] (rerun-sdk)")
@@ -263,3 +263,6 @@ def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys):
         assert err.startswith(f"jaxloc: error: {bad}: {problem}") and len(err.strip().splitlines()) == 1
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--frame", "9"]) == 2
     assert "outside the recording's 0..4" in capsys.readouterr().err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert rerun_screenshot.main([str(rrd), "--out", str(out), "--windowed"]) == 2
+    assert capsys.readouterr().err.startswith("jaxloc: error: --windowed: no DISPLAY")
