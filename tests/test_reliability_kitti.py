@@ -50,12 +50,14 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     assert m["stalled"]["ate_m"] <= 1.75 * m["real"]["ate_m"]
     # The real run is the shipped method on real images; refactors must not move it.
     # tests/fixtures/kitti_clip_mds.tum is `jaxloc run ../shared/data/kitti_clip --config
-    # configs/mds.yaml`; bitwise equal on the machine that wrote it, 1e-4 m allows another
-    # CPU's vector code (a batch-shape change once moved 379 frames by < 1e-4 m).
+    # configs/mds.yaml`; bitwise equal on the machine that wrote it. Another CPU's vector
+    # code moves it: on a second 2-core machine of the same kind (Xeon at 2.0 GHz) the same
+    # code gave frames 16-50 up to 2.0e-4 m off (ATE equal to 6 digits), so the bound is
+    # 1e-3 m; other weights move it by decimetres (ATE 0.685 m with small.eqx, 0.396 now).
     ref = read_tum(ROOT / "tests" / "fixtures" / "kitti_clip_mds.tum")
     got = read_tum(tmp_path / "real" / "trajectory.tum")
     np.testing.assert_allclose(got.timestamps, ref.timestamps, atol=1e-9)
-    np.testing.assert_allclose(got.positions, ref.positions, atol=1e-4)
+    np.testing.assert_allclose(got.positions, ref.positions, atol=1e-3)
 
 
 # --------------------------------------------------------------------------- failing runs
