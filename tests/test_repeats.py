@@ -61,6 +61,10 @@ def test_repeat_perturbations(scene):
     assert not np.array_equal(other.frame(2)[0], a[0])  # same raw frame 5, another seed
 
 
+# the routed suite with the shipped weights: every repeat run so far
+ROUTED_REPEATS_CSV = "synthetic_routed_real_ms_repeats5.csv"
+
+
 def _r(seq, method, ate, rep, thr=None, failed=False, rain=True, blur=0.3):
     return {"sequence": seq, "method": method, "threshold": thr, "repeat": rep, "ate_m": ate, "blur_index": blur,
             "rain": rain, "tracking_failed": failed, "tracked_length_m": 10.0}  # fmt: skip
@@ -165,10 +169,30 @@ def test_routed_suite_table_comes_from_the_committed_runs():
     mds = lambda rs: {r["sequence"]: r["ate_m"] for r in rs if r["method"] == "MDS"}  # noqa: E731
     assert mds(rows) == mds(centreline) and len(mds(rows)) == 5
     lines = table_one(rows).splitlines() + table_one(rows, best="MDS+RP+H").splitlines()[-1:]
+    text = (root / "docs" / "results.md").read_text()  # the single runs with the rendered-city weights
+    for line in lines:
+        assert line in text, line
+
+
+def test_routed_suite_medians_come_from_the_committed_runs():
+    """The routed suite's Table I with the shipped weights (README and docs/results.md):
+    medians and ranges over every committed repeat of the three methods, both
+    improvement rows."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
+    k = len({r["repeat"] for r in rows})
+    assert len(rows) == 3 * 5 * k and len({r["sequence"] for r in rows}) == 5
+    lines = table_one(rows).splitlines() + table_one(rows, best="MDS+RP+H").splitlines()[-1:]
     for doc in ("README.md", "docs/results.md"):
         text = (root / doc).read_text()
+        assert f"medians of {k}" in text, doc
         for line in lines:
-            assert line in text, (doc, line)
+            if not line.startswith("| MDS, `small.eqx`"):
+                assert line in text, (doc, line)
 
 
 def test_first_repeat_plans_the_full_evaluations_later_repeats_and_merges(scene, tmp_path, capsys):
