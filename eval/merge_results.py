@@ -53,7 +53,6 @@ def main(argv: list[str] | None = None) -> int:
         from jaxloc.io import atomic_write_text
 
         rows = merge(a.csv)
-        a.out.mkdir(parents=True, exist_ok=True)
         write_results_csv(a.out / "results.csv", rows)
         command = "eval/merge_results.py " + " ".join(str(c) for c in a.csv)
         atomic_write_text(a.out / "table.md", tables_markdown(rows, command=command))

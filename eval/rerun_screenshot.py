@@ -24,6 +24,7 @@ import sys
 import time
 
 from jaxloc.errors import JaxlocError
+from jaxloc.io import atomic_write_bytes
 
 # After the viewer reports the recording loaded, the image and the point cloud are
 # decoded and uploaded on later frames: on llvmpipe (2 cores) the first screenshot 1 s
@@ -57,7 +58,7 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
         viewer = rr.Viewer.spawn(headless=not windowed, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
                                  extra_args=["--window-size", f"{width}x{height}"])  # fmt: skip
     except Exception as e:  # no Vulkan device, a viewer that exits at start: one line
-        raise JaxlocError("rerun", f"cannot start the headless viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+        raise JaxlocError("rerun", f"cannot start the {'windowed' if windowed else 'headless'} viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
     try:
         opened = viewer.open([os.fspath(rrd.resolve())])
         if not opened.store_ids:
@@ -81,10 +82,7 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
         png = viewer.take_screenshot()
     finally:
         viewer.quit()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    part = out.with_name(out.name + ".partial")
-    part.write_bytes(png)
-    os.replace(part, out)
+    atomic_write_bytes(out, png)  # makes the folder
     return int(k)
 
 

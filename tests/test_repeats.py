@@ -191,8 +191,7 @@ def test_routed_suite_medians_come_from_the_committed_runs():
         text = (root / doc).read_text()
         assert f"medians of {k}" in text, doc
         for line in lines:
-            if not line.startswith("| MDS, `small.eqx`"):
-                assert line in text, (doc, line)
+            assert line in text, (doc, line)
 
 
 def test_first_repeat_plans_the_full_evaluations_later_repeats_and_merges(scene, tmp_path, capsys):

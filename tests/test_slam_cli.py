@@ -257,10 +257,10 @@ def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys, monkeypatch
     white = [(img[:, img.shape[1] * 3 // 5 :] > 200).sum() for img in (shot, black)]
     panel = shot.shape[0] // 5 * (shot.shape[1] * 2 // 5)
     assert white[0] - white[1] > 0.1 * panel / 16, white
-    for bad, problem in ((tmp_path / "missing.rrd", "no such recording"),):
-        assert rerun_screenshot.main([str(bad), "--out", str(out)]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith(f"jaxloc: error: {bad}: {problem}") and len(err.strip().splitlines()) == 1
+    missing = tmp_path / "missing.rrd"
+    assert rerun_screenshot.main([str(missing), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"jaxloc: error: {missing}: no such recording") and len(err.strip().splitlines()) == 1
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--frame", "9"]) == 2
     assert "outside the recording's 0..4" in capsys.readouterr().err
     monkeypatch.delenv("DISPLAY", raising=False)
