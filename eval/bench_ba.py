@@ -14,11 +14,11 @@ the same float64 cost function. The last line is one JSON object.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import statistics
+import sys
 import time
 
 import equinox as eqx
@@ -30,6 +30,7 @@ import scipy.optimize
 import scipy.sparse
 
 import jaxloc.ba as ba
+from jaxloc.cli import Parser, script
 
 
 def _solver(max_steps: int):
@@ -120,8 +121,9 @@ def _pose_error(est, gt):
     return float(np.linalg.norm(d[:, :3], axis=1).max()), float(np.rad2deg(np.linalg.norm(d[:, 3:], axis=1)).max())
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--keyframes", type=int, default=8)
     ap.add_argument("--height", type=int, default=40)
     ap.add_argument("--width", type=int, default=64)
@@ -131,7 +133,7 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--scipy-ftol", type=float, default=1e-10)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     print(f"seed={args.seed}")
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind} ({platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus visible, affinity {len(os.sched_getaffinity(0))}); scipy {scipy.__version__}")  # fmt: skip
@@ -216,4 +218,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -21,8 +21,8 @@ fraction into the per-frame overhead in % of the MDS step (target ≤ 5 %).
 
 from __future__ import annotations
 
-import argparse
 import platform
+import sys
 import time
 
 import jax
@@ -31,6 +31,7 @@ import jaxlie
 import numpy as np
 
 from jaxloc import grp, heuristics
+from jaxloc.cli import Parser, script
 
 
 def drive(frames: int, hz: float, seed: int):
@@ -121,16 +122,17 @@ def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
           f"overhead {100 * (rp - mds) / mds:+.1f} % (target <= 5 %)")  # fmt: skip
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--hz", type=float, default=10.0)
     ap.add_argument("--route-points", type=int, default=0, help="padded route size N (0 = fit the drive)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mds-ms", type=float, default=None, help="MDS step time (ms/frame) for the % figure")
+    ap.add_argument("--mds-ms", type=float, default=None, help="MDS step time (ms/frame) for the overhead in percent")
     ap.add_argument("--route-prior", metavar="SEQ_DIR", default=None, help="measure the route prior's overhead in the step on this sequence")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.route_prior:
         route_prior_overhead(args.route_prior, args.frames if args.frames != 2000 else 64)
         return
@@ -166,4 +168,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

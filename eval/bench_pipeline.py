@@ -50,6 +50,8 @@ import time
 
 import numpy as np
 
+from jaxloc.cli import Parser, script
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -158,8 +160,9 @@ def _profile(cfg, seq) -> dict:
     return res
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--source", choices=["learned", "oracle"], default="learned")
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--width", type=int, default=640)
@@ -177,7 +180,7 @@ def main() -> None:
                     help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0)")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.rss_child:
         _rss_child(args.rss_child[0], args.rss_child[1], args.height, args.width)
         return
@@ -344,4 +347,4 @@ def _rss(args, cache: pathlib.Path, report: dict) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

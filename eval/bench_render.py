@@ -11,7 +11,6 @@ profiler (a Perfetto trace in DIR) and prints the XLA ops that took the most tim
 
 from __future__ import annotations
 
-import argparse
 import collections
 import contextlib
 import glob
@@ -19,6 +18,7 @@ import gzip
 import json
 import os
 import platform
+import sys
 import time
 
 import jax
@@ -26,10 +26,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloc import synth
+from jaxloc.cli import Parser, script
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--batch", type=int, default=8, help="frames per jit call")
@@ -38,7 +40,7 @@ def main() -> None:
     ap.add_argument("--n-boxes", type=int, default=64)
     ap.add_argument("--profile", metavar="DIR", help="trace the timed calls into DIR and print the top XLA ops")
     ap.add_argument("--top", type=int, default=15, help="ops listed with --profile")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     cfg = synth.SynthConfig(camera=synth.CameraConfig(height=args.height, width=args.width))
     t0 = time.perf_counter()
@@ -97,4 +99,4 @@ def _print_top_ops(trace_dir: str, n_frames: int, top: int) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -14,7 +14,6 @@ frames A..B-1 of one run instead (keyframe, GRP, estimated and GT step, confiden
 
 from __future__ import annotations
 
-import argparse
 import csv
 import pathlib
 import sys
@@ -22,6 +21,7 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 
+from jaxloc.cli import Parser, script
 from jaxloc.data import open_sequence, read_tum
 from jaxloc.errors import JaxlocError
 from jaxloc.evaluate import read_results_csv
@@ -59,8 +59,9 @@ def _show(out: str, rows: list[dict], seq: str, method: str, span: str) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("out", help="a jaxloc eval output folder (results.csv, runs/)")
     ap.add_argument("--baseline", type=float, default=8.0, help="curvature baseline (m)")
     ap.add_argument("--jump", type=float, default=1.0, help="a step this much (m) above the ground truth's is a jump")
@@ -97,8 +98,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except JaxlocError as e:
-        print(f"diagnose_grp: error: {e}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(main())

@@ -28,7 +28,6 @@ The last line printed is one JSON object:
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -41,6 +40,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from jaxloc import net as jn
+from jaxloc.cli import Parser, script
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MIDDLEBURY = ROOT.parent / "shared" / "data" / "middlebury_motorcycle"
@@ -183,8 +183,9 @@ def ms_per_update(model, repeats: int) -> tuple[float, float]:
     return 1000.0 * float(np.median(ts)), compile_s
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=str(jn.default_weights_path()))
     ap.add_argument("--quick", action="store_true", help="fewer pairs (16 per preset); < 1 min")
     ap.add_argument("--iters", type=int, default=None, help="update iterations (default: 2 x training iterations)")
@@ -214,10 +215,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from jaxloc.errors import JaxlocError
-
-    try:
-        sys.exit(main())
-    except JaxlocError as e:
-        print(f"eval_flow: error: {e}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(main())

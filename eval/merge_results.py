@@ -13,10 +13,10 @@ same runs, and every (sequence, method, threshold) the same set of repeats.
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
+from jaxloc.cli import Parser, script
 from jaxloc.errors import JaxlocError
 
 
@@ -43,22 +43,19 @@ def merge(paths: list[pathlib.Path]) -> list[dict]:
     return sorted(rows, key=lambda r: (r["sequence"], r.get("repeat") or 0, r["method"]))
 
 
+@script
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("csv", nargs="+", type=pathlib.Path, help="results.csv files of the same suite and methods")
     p.add_argument("--out", type=pathlib.Path, required=True, help="folder for the merged results.csv and table.md")
     a = p.parse_args(argv)
-    try:
-        from jaxloc.evaluate import tables_markdown, write_results_csv
-        from jaxloc.io import atomic_write_text
+    from jaxloc.evaluate import tables_markdown, write_results_csv
+    from jaxloc.io import atomic_write_text
 
-        rows = merge(a.csv)
-        write_results_csv(a.out / "results.csv", rows)
-        command = "eval/merge_results.py " + " ".join(str(c) for c in a.csv)
-        atomic_write_text(a.out / "table.md", tables_markdown(rows, command=command))
-    except JaxlocError as e:
-        print(f"jaxloc: error: {e}", file=sys.stderr)
-        return 2
+    rows = merge(a.csv)
+    write_results_csv(a.out / "results.csv", rows)
+    command = "eval/merge_results.py " + " ".join(str(c) for c in a.csv)
+    atomic_write_text(a.out / "table.md", tables_markdown(rows, command=command))
     print(f"wrote {a.out / 'results.csv'}, {a.out / 'table.md'} ({len(rows)} runs)")
     return 0
 

@@ -15,7 +15,6 @@ without a GPU, a software device such as Mesa's llvmpipe (Debian's
 
 from __future__ import annotations
 
-import argparse
 import os
 import pathlib
 import shutil
@@ -23,6 +22,7 @@ import socket
 import sys
 import time
 
+from jaxloc.cli import Parser, script
 from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_bytes
 
@@ -86,8 +86,9 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
     return int(k)
 
 
+@script
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("rrd", type=pathlib.Path, help="a recording from `jaxloc run ... --rerun FILE.rrd`")
     p.add_argument("--out", type=pathlib.Path, required=True, help="the PNG to write")
     p.add_argument("--frame", type=int, default=None, help="the frame to show (default: the last)")
@@ -96,11 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the recording to load")
     p.add_argument("--windowed", action="store_true", help="a viewer window on $DISPLAY (e.g. under xvfb-run) instead of headless")
     a = p.parse_args(argv)
-    try:
-        k = screenshot(a.rrd, a.out, width=a.width, height=a.height, frame=a.frame, timeout_s=a.timeout, windowed=a.windowed)
-    except JaxlocError as e:
-        print(f"jaxloc: error: {e}", file=sys.stderr)
-        return 2
+    k = screenshot(a.rrd, a.out, width=a.width, height=a.height, frame=a.frame, timeout_s=a.timeout, windowed=a.windowed)
     print(f"wrote {a.out} (frame {k})")
     return 0
 

@@ -296,7 +296,7 @@ def test_diagnose_grp_curvature_and_report(evaluated, capsys):
     assert mod.main([str(evaluated)]) == 0
     assert "GT max curvature over 8 m" in capsys.readouterr().out
     bad = subprocess.run([sys.executable, str(ROOT / "eval/diagnose_grp.py"), str(evaluated), "--show", "nope", "MDS", "0:3"], capture_output=True, text=True)
-    assert bad.returncode == 2 and bad.stderr.startswith("diagnose_grp: error:") and len(bad.stderr.strip().splitlines()) == 1
+    assert bad.returncode == 2 and bad.stderr.startswith("jaxloc: error: ") and len(bad.stderr.strip().splitlines()) == 1
 
 
 def test_repeats_rows_folders_and_medians(scene, evaluated, tmp_path, capsys):

@@ -19,25 +19,27 @@ drops mostly with the distance to the keyframe and where tracking is lost.
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import jax
+import sys
 import jax.numpy as jnp
 import numpy as np
 
 from jaxloc import net as jn
+from jaxloc.cli import Parser, script
 from jaxloc.net import warm_start
 from jaxloc.synth import ClipBank
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None, help="default: the shipped weights")
     ap.add_argument("--bank", default="runs/bank96")
     ap.add_argument("--val-clips", type=int, default=40, help="the bank's held-out tail (as in train_bank.yaml)")
     ap.add_argument("--pairs", type=int, default=96)
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     model, _ = jn.load_weights(a.weights) if a.weights else jn.load_default()
     n = len(ClipBank(a.bank).files)
     bank = ClipBank(a.bank, indices=range(n - a.val_clips, n))
@@ -71,4 +73,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -23,7 +23,6 @@ Evaluation clips (``kitti_clip``) must never be given to this script.
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
@@ -33,6 +32,7 @@ import numpy as np
 
 from jaxloc.baselines import OrbVoConfig, open_for_orb, run_orb_vo
 from jaxloc.classical import ClassicalConfig, dense_flow, stereo_disparity
+from jaxloc.cli import Parser, script
 from jaxloc.data import open_sequence
 from jaxloc.errors import JaxlocError
 from jaxloc.geometry import induced_flow, se3_from_matrix
@@ -68,8 +68,9 @@ def _static_check(seq_work, inv, ok, poses, tol_px: float, cfg: ClassicalConfig)
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("sequences", nargs="+")
     ap.add_argument("--height", type=int, default=96)
@@ -77,39 +78,35 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=8, help="frames per clip")
     ap.add_argument("--step", type=int, default=4, help="first frames of successive clips are this far apart")
     ap.add_argument("--static-tol", type=float, default=1.5, help="px at the working size")
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     root = pathlib.Path(a.out)
     root.mkdir(parents=True, exist_ok=True)
     cfg = ClassicalConfig()
     k_clip = 0
-    try:
-        for path in a.sequences:
-            native = open_sequence(path)
-            work = open_sequence(path, size=(a.height, a.width))
-            orb = run_orb_vo(open_for_orb(path, OrbVoConfig()))
-            if orb.tracking_failed or len(orb.frame_index) != len(work):
-                raise JaxlocError(path, f"ORB-VO tracked {len(orb.frame_index)} of {len(work)} frames; split the sequence")
-            poses = orb.poses
-            inv, ok = _depths(native, work, cfg)
-            ok = _static_check(work, inv, ok, poses, a.static_tol, cfg)
-            cam = work.rig.cam
-            intr = np.array([float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)], np.float32)
-            for s in range(0, len(work) - a.frames + 1, a.step):
-                idx = np.arange(s, s + a.frames)
-                imgs = np.stack([np.stack(work.frame(int(i))) for i in idx])  # (F, 2, H, W)
-                write_clip(
-                    root, k_clip, images=imgs, T_world_cam=poses[idx].astype(np.float32), invdepth=inv[idx],
-                    valid=ok[idx], intrinsics=intr, baseline=float(work.rig.baseline),
-                    dynamic_id=np.full(inv[idx].shape, -1, np.int8), T_world_obj=np.tile(np.eye(4, dtype=np.float32), (a.frames, 1, 1, 1)),
-                    times=(work.times[idx] - work.times[idx[0]]).astype(np.float32), frame_index=idx.astype(np.int32),
-                    facing=np.zeros(a.frames, np.float32),
-                )  # fmt: skip
-                k_clip += 1
-            print(f"{path}: {len(work)} frames, {ok.mean():.2f} of pixels with depth, clips so far {k_clip}", file=sys.stderr)
-    except JaxlocError as e:
-        print(f"jaxloc: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+    for path in a.sequences:
+        native = open_sequence(path)
+        work = open_sequence(path, size=(a.height, a.width))
+        orb = run_orb_vo(open_for_orb(path, OrbVoConfig()))
+        if orb.tracking_failed or len(orb.frame_index) != len(work):
+            raise JaxlocError(path, f"ORB-VO tracked {len(orb.frame_index)} of {len(work)} frames; split the sequence")
+        poses = orb.poses
+        inv, ok = _depths(native, work, cfg)
+        ok = _static_check(work, inv, ok, poses, a.static_tol, cfg)
+        cam = work.rig.cam
+        intr = np.array([float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)], np.float32)
+        for s in range(0, len(work) - a.frames + 1, a.step):
+            idx = np.arange(s, s + a.frames)
+            imgs = np.stack([np.stack(work.frame(int(i))) for i in idx])  # (F, 2, H, W)
+            write_clip(
+                root, k_clip, images=imgs, T_world_cam=poses[idx].astype(np.float32), invdepth=inv[idx],
+                valid=ok[idx], intrinsics=intr, baseline=float(work.rig.baseline),
+                dynamic_id=np.full(inv[idx].shape, -1, np.int8), T_world_obj=np.tile(np.eye(4, dtype=np.float32), (a.frames, 1, 1, 1)),
+                times=(work.times[idx] - work.times[idx[0]]).astype(np.float32), frame_index=idx.astype(np.int32),
+                facing=np.zeros(a.frames, np.float32),
+            )  # fmt: skip
+            k_clip += 1
+        print(f"{path}: {len(work)} frames, {ok.mean():.2f} of pixels with depth, clips so far {k_clip}", file=sys.stderr)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -7,13 +7,15 @@ Clips are clear; training applies the weather presets per pair (jaxloc.synth.Cli
 
 from __future__ import annotations
 
-import argparse
+import sys
 
+from jaxloc.cli import Parser, script
 from jaxloc.synth import render_bank
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--clips", type=int, default=400)
     ap.add_argument("--seed", type=int, default=1)
@@ -21,9 +23,9 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--cities", type=int, default=8)
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     render_bank(a.out, a.clips, a.seed, a.height, a.width, a.frames, cities=a.cities)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

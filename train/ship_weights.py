@@ -11,7 +11,6 @@ in ``<name>.json`` (next to the training config, steps, seed, the training comma
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import subprocess
@@ -19,12 +18,14 @@ import sys
 import tempfile
 
 from jaxloc import net as jn
+from jaxloc.cli import Parser, script
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@script
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("run", nargs="?", help="run directory with best.eqx")
     ap.add_argument("--metrics-only", action="store_true", help="re-evaluate the shipped weights, update their metrics only")
     ap.add_argument("--name", default=jn.DEFAULT_WEIGHTS)

@@ -14,8 +14,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from jaxloc.cli._script import Parser, script
 from jaxloc.compile_cache import enable_compile_cache
-from jaxloc.errors import JaxlocError
 
 # Subcommand name -> module. Order is the order of `jaxloc --help`.
 _COMMANDS: dict[str, str] = {
@@ -33,17 +33,9 @@ _COMMANDS: dict[str, str] = {
     "demo": "jaxloc.cli._demo",
 }
 
-EXIT_USAGE = 2
 # `jaxloc run` wrote every output but more than half of the frames failed (bad input or
 # tracking lost): the trajectory is mostly the motion model's, not a localization.
 EXIT_MOSTLY_FAILED = 3
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with the project's one-line error format."""
-
-    def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(EXIT_USAGE, f"jaxloc: error: {message}\n")
 
 
 def _available_commands() -> dict[str, object]:
@@ -60,8 +52,8 @@ def _available_commands() -> dict[str, object]:
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
-    parser = _Parser(prog="jaxloc", description="Dense stereo visual SLAM in JAX, localized in rain.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    parser = Parser(prog="jaxloc", description="Dense stereo visual SLAM in JAX, localized in rain.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     modules = _available_commands()
     for module in modules.values():
@@ -69,26 +61,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     return parser, modules
 
 
+@script
 def main(argv: Sequence[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
     enable_compile_cache()  # a second run of the same config loads its steps, not compiles them
-    try:
-        code = modules[args.command].run(args)
-    except JaxlocError as e:
-        print(f"jaxloc: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as e:
-        # a file system that refuses a write the checks could not foresee (disk full, a
-        # folder made read-only mid-run): still one line naming the file, not a traceback
-        if e.filename is None:
-            raise
-        print(f"jaxloc: error: {e.filename}: {(e.strerror or str(e)).lower()}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("jaxloc: interrupted", file=sys.stderr)
-        return 130
-    return int(code or 0)
+    return modules[args.command].run(args)
 
 
 if __name__ == "__main__":  # pragma: no cover
