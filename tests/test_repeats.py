@@ -116,6 +116,26 @@ def test_readme_real_image_medians_come_from_the_committed_runs():
         assert clear == f"{np.median(ates):.3f} [{ates[0]:.3f}–{ates[-1]:.3f}]"
 
 
+def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
+    """README's kitti_clip rows of the shipped configs at 96×320 and of `configs/mds.yaml`
+    at 192×640 are table_one's cells of the committed rows."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    for csv_name, method, label in (
+        ("kitti_clip_default_real_ms_repeats5.csv", "MDS", "MDS, learned, 96×320"),
+        ("kitti_clip_default_real_ms_repeats5.csv", "MDS+RP", "MDS+RP, learned, 96×320"),
+        ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 (`--set height=192 --set width=640`)"),
+    ):
+        rows = [r for r in read_results_csv(root / "docs" / "results" / csv_name) if r["sequence"] != "kitti_stalled"]
+        assert {r["repeat"] for r in rows} == {0, 1, 2, 3, 4}
+        t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
+        assert f"| {label} | {' | '.join(t1[method][:3])} |" in readme, (label, t1[method][:3])
+
+
 def test_route_prior_tables_come_from_the_committed_runs():
     """docs/results.md's route-prior tables: the suite's is table_one of the committed
     single runs, the KITTI one the medians [min–max] of the committed repeats."""
