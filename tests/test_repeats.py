@@ -118,7 +118,8 @@ def test_readme_real_image_medians_come_from_the_committed_runs():
 
 def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
     """README's kitti_clip rows of the shipped configs at 96×320 and of `configs/mds.yaml`
-    at 192×640 are table_one's cells of the committed rows."""
+    at 192×640, and docs/results.md's `robust_px` rows, are table_one's cells of the
+    committed rows."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -134,6 +135,13 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
         assert {r["repeat"] for r in rows} == {0, 1, 2, 3, 4}
         t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
         assert f"| {label} | {' | '.join(t1[method][:3])} |" in readme, (label, t1[method][:3])
+    doc = (root / "docs" / "results.md").read_text()
+    for v in ("0.3", "1.0"):
+        rows = read_results_csv(root / "docs" / "results" / f"kitti_clip_robust_px{v}_repeats5.csv")
+        assert {r["repeat"] for r in rows} == {0, 1, 2, 3, 4} and len(rows) == 15
+        mds = next(line for line in table_one(rows).splitlines() if line.startswith("| MDS |"))
+        cells = [c.strip() for c in mds.strip("|").split("|")[1:4]]
+        assert f"| `frontend.robust_px={v}` | {' | '.join(cells)} |" in doc, (v, cells)
 
 
 def test_route_prior_tables_come_from_the_committed_runs():
