@@ -82,13 +82,11 @@ def with_prior(neq: NormalEquations, problem: BAProblem, xi: Float[Array, "K 6"]
     return eqx.tree_at(lambda n: (n.H_pp, n.g_p), neq, (H_pp, g_p))
 
 
-def variable_scale(
+def _start(
     problem: BAProblem, initial_damping: Float[ArrayLike, ""]
-) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
-    """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
-
-    Returns ``(s_pose (K, 6), s_depth (K, H, W), initial cost ½Σr²)``.
-    """
+) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""], NormalEquations]:
+    # the scales, the start's cost and the normal equations there (unscaled), which are
+    # also the system of the LM's first step
     K = problem.num_keyframes
     H, W = problem.shape
     dtype = problem.invdepth.dtype
@@ -105,6 +103,17 @@ def variable_scale(
 
     s_p = scale(jnp.diag(neq.H_pp)).reshape(K, 6)
     s_d = scale(neq.H_dd).reshape(K, H, W)
+    return s_p, s_d, cost0, neq
+
+
+def variable_scale(
+    problem: BAProblem, initial_damping: Float[ArrayLike, ""]
+) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
+    """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
+
+    Returns ``(s_pose (K, 6), s_depth (K, H, W), initial cost ½Σr²)``.
+    """
+    s_p, s_d, cost0, _ = _start(problem, initial_damping)
     return s_p, s_d, cost0
 
 
@@ -136,6 +145,7 @@ def scaled_residuals(y: PyTree[Array], args: tuple) -> tuple[Array, ...]:
 class _SchurDescentState(eqx.Module):
     system: NormalEquations | PoseNormalEquations
     y: PyTree[Array]
+    queries: Int[Array, ""]  # accepted points queried so far
 
 
 class SchurDampedNewtonDescent(optx.AbstractDescent):
@@ -148,13 +158,20 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
     projected so that inverse depth stays ≥ the problem's lower clamp.
 
     **Fields:** `problem`, `scale_p` (K, 6), `scale_d` (K, H, W), `motion_only` (static:
-    depths held, pose-only Cholesky).
+    depths held, pose-only Cholesky); optional, for a solve that has them anyway:
+    `start_system`, the unscaled normal equations at the chart centre (the first step's
+    system: :func:`solve` has them from the scaling), and `max_steps` (static), the
+    solver's step budget. The solver's last step computes a trial point it never
+    evaluates, so with `max_steps` given that step's system is not formed when every
+    step before it was accepted (see `query`).
     """
 
     problem: BAProblem
     scale_p: Float[Array, "K 6"]
     scale_d: Float[Array, "K H W"]
     motion_only: bool = eqx.field(static=True, default=False)
+    start_system: NormalEquations | None = None
+    max_steps: int | None = eqx.field(static=True, default=None)
 
     def _system(self, y: PyTree[Array]) -> NormalEquations | PoseNormalEquations:
         p = self.problem
@@ -165,6 +182,10 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
             xi, drho = y[0] / self.scale_p, y[1] / self.scale_d
         jac = edge_jacobians(p, xi, drho)
         neq = with_prior(normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), drho.reshape(K, -1)), p, xi)
+        return self._scaled(neq)
+
+    def _scaled(self, neq: NormalEquations) -> NormalEquations | PoseNormalEquations:
+        K = self.problem.num_keyframes
         neq = neq.scaled(self.scale_p.reshape(-1), self.scale_d.reshape(K, -1))
         return neq.pose_part() if self.motion_only else neq
 
@@ -172,11 +193,26 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
         del f_info_struct
         struct = eqx.filter_eval_shape(self._system, y)
         zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
-        return _SchurDescentState(zeros, y)
+        return _SchurDescentState(zeros, y, jnp.array(0))
 
     def query(self, y: PyTree[Array], f_info: Any, state: _SchurDescentState) -> _SchurDescentState:
-        del f_info, state
-        return _SchurDescentState(self._system(y), y)
+        del f_info
+        # The k-th accepted point (k = queries + 1) is queried at solver step s >= k,
+        # before that step's descent. k = 1 is the chart centre. At k = max_steps the
+        # step is the last (s = k: every step was accepted) and its descent gives a
+        # trial point the solver never evaluates, so the old system is kept; after a
+        # rejection the last step's system is still formed (correct, not saved).
+        branches = [lambda: self._system(y)]
+        index = jnp.array(0)
+        if self.max_steps is not None:
+            branches.append(lambda: state.system)
+            index = jnp.where(state.queries + 1 >= self.max_steps, len(branches) - 1, index)
+        if self.start_system is not None:
+            start = self.start_system
+            branches.append(lambda: self._scaled(start))
+            index = jnp.where(state.queries == 0, len(branches) - 1, index)
+        system = branches[0]() if len(branches) == 1 else jax.lax.switch(index, branches)
+        return _SchurDescentState(system, y, state.queries + 1)
 
     def step(self, step_size: Scalar, state: _SchurDescentState) -> tuple[PyTree[Array], optx.RESULTS]:
         # λ = 1/step_size, guarded as in optx.DampedNewtonDescent.
@@ -262,8 +298,8 @@ def solve(
     **Returns:** a :class:`BAResult` (poses as **T_world_cam**).
     """
     K = problem.num_keyframes
-    s_p, s_d, cost0 = variable_scale(problem, initial_damping)
-    descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only)
+    s_p, s_d, cost0, neq0 = _start(problem, initial_damping)
+    descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only, start_system=neq0, max_steps=max_steps)
     solver = SchurLevenbergMarquardt(rtol, atol, descent, norm=norm)
     dtype = problem.invdepth.dtype
     if motion_only:
