@@ -167,20 +167,21 @@ def test_motion_only_tracks_one_frame(clean):
     np.testing.assert_allclose(res.poses.wxyz_xyz[: K - 1], poses.wxyz_xyz[: K - 1], atol=1e-6)
 
 
-def test_start_system_and_last_step_skip_change_nothing_but_the_work():
-    """`solve` gives its descent the normal equations it formed for the scaling (the
-    first step's system) and its step budget (the last step's system is never used):
-    the same iterates as the descent without them, in x64 to round-off, with 2 fewer
-    systems formed when every step is accepted and 1 fewer after a rejection."""
-    with jax.enable_x64(True):
-        _saved_work_checks()
+def test_the_unused_last_system_is_not_formed_and_nothing_else_changes():
+    """`solve` gives its descent the step budget: the last step's trial point is never
+    evaluated, so its system is not formed when every step was accepted. The iterates
+    are bitwise those of the descent without the budget, in x64 and float32, with one
+    system fewer when every step is accepted and as many after a rejection."""
+    for dtype in (jnp.float64, jnp.float32):
+        with jax.enable_x64(dtype == jnp.float64):
+            _budget_checks(dtype)
 
 
-def _saved_work_checks():
-    w = ba.synthetic_window(SEED + 1, K, H, W, stereo=True, noise_px=0.1, outlier_fraction=0.05, dtype=jnp.float64)  # `noisy`, in x64
+def _budget_checks(dtype):
+    w = ba.synthetic_window(SEED + 1, K, H, W, stereo=True, noise_px=0.1, outlier_fraction=0.05, dtype=dtype)  # `noisy`
     problem = ba.make_problem(w.poses_init, w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight, w.eta, n_fixed=1)
-    # a start 0.2 rad off in roll and pitch with depths at a fifth: the undamped steps overshoot
-    tilt = SE3.exp(jnp.tile(jnp.array([0.0, 0.0, 0.0, 0.2, 0.2, 0.0]), (K, 1)))
+    # a start 0.2 rad off in roll and pitch with depths at a fifth: steps get rejected
+    tilt = SE3.exp(jnp.tile(jnp.array([0.0, 0.0, 0.0, 0.2, 0.2, 0.0], dtype), (K, 1)))
     far = ba.make_problem(w.poses_init @ tilt, 0.2 * w.invdepth_init, w.cam, w.baseline, w.ii, w.jj, w.is_stereo, w.target, w.weight, w.eta, n_fixed=1)
     formed = []
 
@@ -189,31 +190,26 @@ def _saved_work_checks():
             jax.debug.callback(lambda: formed.append(1))
             return super()._system(y)
 
-    y0 = (jnp.zeros((K, 6)), jnp.zeros((K, H, W)))
+    y0 = (jnp.zeros((K, 6), dtype), jnp.zeros((K, H, W), dtype))
     rejected = 0
     for prob, max_steps in ((problem, 3), (problem, 6), (far, 6)):
         s_p, s_d, _ = ba.variable_scale(prob, 1e-3)
-        start = ba.normal_equations(
-            ba.edge_jacobians(prob, jnp.zeros((K, 6)), jnp.zeros((K, H, W))), prob.ii, prob.jj, prob.free,
-            prob.eta.reshape(K, -1), jnp.zeros((K, H * W)),
-        )  # fmt: skip
         runs = {}
-        for saved in (False, True):
-            extra = {"start_system": start, "max_steps": max_steps} if saved else {}
-            solver = ba.SchurLevenbergMarquardt(1e-12, 1e-12, Counting(prob, s_p, s_d, **extra))
+        for budget in (None, max_steps):
+            solver = ba.SchurLevenbergMarquardt(1e-12, 1e-12, Counting(prob, s_p, s_d, max_steps=budget))
             formed.clear()
             sol = optx.least_squares(ba.scaled_residuals, solver, y0, (prob, s_p, s_d), max_steps=max_steps, throw=False)
             jax.effects_barrier()
-            runs[saved] = (sol.value, len(formed), int(sol.state.num_accepted_steps), int(sol.stats["num_steps"]))
-        (v0, n0, acc, steps), (v1, n1, acc1, steps1) = runs[False], runs[True]
+            runs[budget] = (sol.value, len(formed), int(sol.state.num_accepted_steps), int(sol.stats["num_steps"]))
+        (v0, n0, acc, steps), (v1, n1, acc1, steps1) = runs[None], runs[max_steps]
         assert (acc, steps) == (acc1, steps1) and steps == max_steps
         for a, b in zip(jax.tree_util.tree_leaves(v0), jax.tree_util.tree_leaves(v1)):
-            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+            np.testing.assert_array_equal(a, b)
         assert n0 == acc  # one system per accepted point
-        assert n1 == acc - (2 if acc == max_steps else 1), (max_steps, n0, n1, acc)
+        assert n1 == (acc - 1 if acc == max_steps else acc), (max_steps, n0, n1, acc)
         rejected += acc < max_steps
-        if prob is problem and max_steps == 3:  # `solve` takes the saved path and ends where the plain descent does
+        if prob is problem and max_steps == 3:  # `solve` takes the budget and ends where the plain descent does
             res = ba.solve(prob, max_steps=3)
             cost = 0.5 * sum(float(jnp.sum(r**2)) for r in ba.scaled_residuals(v0, (prob, s_p, s_d)))
-            np.testing.assert_allclose(float(res.cost), cost, rtol=1e-10)
+            np.testing.assert_allclose(float(res.cost), cost, rtol=1e-6 if dtype == jnp.float32 else 1e-12)
     assert rejected  # the path after a rejection was exercised

@@ -82,11 +82,13 @@ def with_prior(neq: NormalEquations, problem: BAProblem, xi: Float[Array, "K 6"]
     return eqx.tree_at(lambda n: (n.H_pp, n.g_p), neq, (H_pp, g_p))
 
 
-def _start(
+def variable_scale(
     problem: BAProblem, initial_damping: Float[ArrayLike, ""]
-) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""], NormalEquations]:
-    # the scales, the start's cost and the normal equations there (unscaled), which are
-    # also the system of the LM's first step
+) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
+    """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
+
+    Returns ``(s_pose (K, 6), s_depth (K, H, W), initial cost ½Σr²)``.
+    """
     K = problem.num_keyframes
     H, W = problem.shape
     dtype = problem.invdepth.dtype
@@ -103,17 +105,6 @@ def _start(
 
     s_p = scale(jnp.diag(neq.H_pp)).reshape(K, 6)
     s_d = scale(neq.H_dd).reshape(K, H, W)
-    return s_p, s_d, cost0, neq
-
-
-def variable_scale(
-    problem: BAProblem, initial_damping: Float[ArrayLike, ""]
-) -> tuple[Float[Array, "K 6"], Float[Array, "K H W"], Float[Array, ""]]:
-    """Scales ``s = √(μ₀ diag(JᵀJ))`` at the chart centre (1 where a variable is unseen).
-
-    Returns ``(s_pose (K, 6), s_depth (K, H, W), initial cost ½Σr²)``.
-    """
-    s_p, s_d, cost0, _ = _start(problem, initial_damping)
     return s_p, s_d, cost0
 
 
@@ -158,19 +149,16 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
     projected so that inverse depth stays ≥ the problem's lower clamp.
 
     **Fields:** `problem`, `scale_p` (K, 6), `scale_d` (K, H, W), `motion_only` (static:
-    depths held, pose-only Cholesky); optional, for a solve that has them anyway:
-    `start_system`, the unscaled normal equations at the chart centre (the first step's
-    system: :func:`solve` has them from the scaling), and `max_steps` (static), the
-    solver's step budget. The solver's last step computes a trial point it never
-    evaluates, so with `max_steps` given that step's system is not formed when every
-    step before it was accepted (see `query`).
+    depths held, pose-only Cholesky), `max_steps` (static, optional): the solver's step
+    budget. Its last step computes a trial point the solver never evaluates, so with
+    `max_steps` given that step's system is not formed when every step before it was
+    accepted (see `query`); the iterates are bitwise the same.
     """
 
     problem: BAProblem
     scale_p: Float[Array, "K 6"]
     scale_d: Float[Array, "K H W"]
     motion_only: bool = eqx.field(static=True, default=False)
-    start_system: NormalEquations | None = None
     max_steps: int | None = eqx.field(static=True, default=None)
 
     def _system(self, y: PyTree[Array]) -> NormalEquations | PoseNormalEquations:
@@ -182,10 +170,6 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
             xi, drho = y[0] / self.scale_p, y[1] / self.scale_d
         jac = edge_jacobians(p, xi, drho)
         neq = with_prior(normal_equations(jac, p.ii, p.jj, p.free, p.eta.reshape(K, -1), drho.reshape(K, -1)), p, xi)
-        return self._scaled(neq)
-
-    def _scaled(self, neq: NormalEquations) -> NormalEquations | PoseNormalEquations:
-        K = self.problem.num_keyframes
         neq = neq.scaled(self.scale_p.reshape(-1), self.scale_d.reshape(K, -1))
         return neq.pose_part() if self.motion_only else neq
 
@@ -197,21 +181,16 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
 
     def query(self, y: PyTree[Array], f_info: Any, state: _SchurDescentState) -> _SchurDescentState:
         del f_info
+        if self.max_steps is None:
+            return _SchurDescentState(self._system(y), y, state.queries + 1)
         # The k-th accepted point (k = queries + 1) is queried at solver step s >= k,
-        # before that step's descent. k = 1 is the chart centre. At k = max_steps the
-        # step is the last (s = k: every step was accepted) and its descent gives a
-        # trial point the solver never evaluates, so the old system is kept; after a
-        # rejection the last step's system is still formed (correct, not saved).
-        branches = [lambda: self._system(y)]
-        index = jnp.array(0)
-        if self.max_steps is not None:
-            branches.append(lambda: state.system)
-            index = jnp.where(state.queries + 1 >= self.max_steps, len(branches) - 1, index)
-        if self.start_system is not None:
-            start = self.start_system
-            branches.append(lambda: self._scaled(start))
-            index = jnp.where(state.queries == 0, len(branches) - 1, index)
-        system = branches[0]() if len(branches) == 1 else jax.lax.switch(index, branches)
+        # before that step's descent. At k = max_steps the step is the last (s = k:
+        # every step was accepted) and its descent gives a trial point the solver never
+        # evaluates, so the old system is kept: 3 systems instead of 4 for a window's
+        # 2 LM updates (the scaling forms one more). After a rejection the last step's
+        # system is still formed (correct, not saved).
+        last = state.queries + 1 >= self.max_steps
+        system = jax.lax.cond(last, lambda: state.system, lambda: self._system(y))
         return _SchurDescentState(system, y, state.queries + 1)
 
     def step(self, step_size: Scalar, state: _SchurDescentState) -> tuple[PyTree[Array], optx.RESULTS]:
@@ -298,8 +277,8 @@ def solve(
     **Returns:** a :class:`BAResult` (poses as **T_world_cam**).
     """
     K = problem.num_keyframes
-    s_p, s_d, cost0, neq0 = _start(problem, initial_damping)
-    descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only, start_system=neq0, max_steps=max_steps)
+    s_p, s_d, cost0 = variable_scale(problem, initial_damping)
+    descent = SchurDampedNewtonDescent(problem, s_p, s_d, motion_only=motion_only, max_steps=max_steps)
     solver = SchurLevenbergMarquardt(rtol, atol, descent, norm=norm)
     dtype = problem.invdepth.dtype
     if motion_only:
