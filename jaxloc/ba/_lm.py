@@ -186,9 +186,9 @@ class SchurDampedNewtonDescent(optx.AbstractDescent):
         # The k-th accepted point (k = queries + 1) is queried at solver step s >= k,
         # before that step's descent. At k = max_steps the step is the last (s = k:
         # every step was accepted) and its descent gives a trial point the solver never
-        # evaluates, so the old system is kept: 3 systems instead of 4 for a window's
-        # 2 LM updates (the scaling forms one more). After a rejection the last step's
-        # system is still formed (correct, not saved).
+        # evaluates, so the old system is kept: a window's 2 LM updates (3 steps) query
+        # 2 systems instead of 3, beside the one `variable_scale` forms. After a
+        # rejection the last step's system is still formed (correct, not saved).
         last = state.queries + 1 >= self.max_steps
         system = jax.lax.cond(last, lambda: state.system, lambda: self._system(y))
         return _SchurDescentState(system, y, state.queries + 1)
