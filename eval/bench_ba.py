@@ -122,7 +122,7 @@ def _pose_error(est, gt):
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--keyframes", type=int, default=8)
     ap.add_argument("--height", type=int, default=40)

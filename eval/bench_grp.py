@@ -123,7 +123,7 @@ def route_prior_overhead(seq_dir: str, frames: int, warmup: int = 24) -> None:
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--hz", type=float, default=10.0)

@@ -161,7 +161,7 @@ def _profile(cfg, seq) -> dict:
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--source", choices=["learned", "oracle"], default="learned")
     ap.add_argument("--height", type=int, default=192)

@@ -30,7 +30,7 @@ from jaxloc.cli import Parser, script
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--width", type=int, default=640)

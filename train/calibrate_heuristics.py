@@ -20,9 +20,9 @@ drops mostly with the distance to the keyframe and where tracking is lost.
 from __future__ import annotations
 
 import json
+import sys
 
 import jax
-import sys
 import jax.numpy as jnp
 import numpy as np
 
@@ -33,7 +33,7 @@ from jaxloc.synth import ClipBank
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None, help="default: the shipped weights")
     ap.add_argument("--bank", default="runs/bank96")

@@ -69,7 +69,7 @@ def _static_check(seq_work, inv, ok, poses, tol_px: float, cfg: ClassicalConfig)
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("sequences", nargs="+")

@@ -14,7 +14,7 @@ from jaxloc.synth import render_bank
 
 
 @script
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--clips", type=int, default=400)
