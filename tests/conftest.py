@@ -69,3 +69,38 @@ def rng(request) -> np.random.Generator:
     seed = sum(map(ord, request.node.nodeid)) % (2**31)  # stable across runs (hash() is salted)
     print(f"seed={seed}")
     return np.random.default_rng(seed)
+
+
+# --------------------------------------------------------------------------- a crashed worker
+# Two workers have died under `make test` on the 2-core machine with no failing assertion:
+# one aborted inside XLA while serializing an executable for the persistent cache
+# (`jax/_src/compilation_cache.py`, `executable.serialize()`), one was interrupted by its
+# own channel to the controller (execnet's SIGINT after its reader ended). Neither came
+# back when the same file ran alone. xdist requeues a crashed worker's unfinished file,
+# the crashed test included, on a fresh worker, but has already counted the test as
+# failed; here the first crash of a test is reported as "crashed, rerun" (shown in the
+# summary with the worker's message) and its rerun decides; a second crash fails.
+_crashes: dict[str, int] = {}
+_terminal = None
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionstart(session):
+    global _terminal
+    _terminal = session.config.pluginmanager.get_plugin("terminalreporter")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_handlecrashitem(crashitem, report, sched):
+    from xdist.scheduler import LoadScopeScheduling  # LoadFileScheduling's base: requeues the crashed file
+
+    _crashes[crashitem] = _crashes.get(crashitem, 0) + 1
+    if _crashes[crashitem] == 1 and isinstance(sched, LoadScopeScheduling):
+        report.outcome = "rerun"
+        if _terminal is not None:
+            _terminal.write_line(f"\n{report.longrepr}: the first crash of this test, so it runs again on a new worker", yellow=True)
+
+
+def pytest_report_teststatus(report, config):
+    if report.outcome == "rerun":
+        return "rerun", "R", ("CRASHED, RERUN", {"yellow": True})

@@ -170,11 +170,10 @@ def test_motion_only_tracks_one_frame(clean):
 def test_the_unused_last_system_is_not_formed_and_nothing_else_changes():
     """`solve` gives its descent the step budget: the last step's trial point is never
     evaluated, so its system is not formed when every step was accepted. The iterates
-    are bitwise those of the descent without the budget, in x64 and float32, with one
-    system fewer when every step is accepted and as many after a rejection."""
-    for dtype in (jnp.float64, jnp.float32):
-        with jax.enable_x64(dtype == jnp.float64):
-            _budget_checks(dtype)
+    are bitwise those of the descent without the budget, in float32 (the dtype the VO
+    runs in), with one system fewer when every step is accepted and as many after a
+    rejection."""
+    _budget_checks(jnp.float32)
 
 
 def _budget_checks(dtype):
@@ -192,7 +191,9 @@ def _budget_checks(dtype):
 
     y0 = (jnp.zeros((K, 6), dtype), jnp.zeros((K, H, W), dtype))
     rejected = 0
-    for prob, max_steps in ((problem, 3), (problem, 6), (far, 6)):
+    # one budget for both starts (3 steps: a window's 2 LM updates and the last), so that
+    # each dtype compiles the solve twice, with and without the budget (~20 s each)
+    for prob, max_steps in ((problem, 3), (far, 3)):
         s_p, s_d, _ = ba.variable_scale(prob, 1e-3)
         runs = {}
         for budget in (None, max_steps):
@@ -208,8 +209,8 @@ def _budget_checks(dtype):
         assert n0 == acc  # one system per accepted point
         assert n1 == (acc - 1 if acc == max_steps else acc), (max_steps, n0, n1, acc)
         rejected += acc < max_steps
-        if prob is problem and max_steps == 3:  # `solve` takes the budget and ends where the plain descent does
+        if prob is problem:  # `solve` takes the budget and ends where the plain descent does
             res = ba.solve(prob, max_steps=3)
             cost = 0.5 * sum(float(jnp.sum(r**2)) for r in ba.scaled_residuals(v0, (prob, s_p, s_d)))
-            np.testing.assert_allclose(float(res.cost), cost, rtol=1e-6 if dtype == jnp.float32 else 1e-12)
+            np.testing.assert_allclose(float(res.cost), cost, rtol=1e-6)
     assert rejected  # the path after a rejection was exercised
