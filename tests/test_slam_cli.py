@@ -151,6 +151,20 @@ def test_run_errors_are_one_line(seq_dir, tmp_path, capsys):
     e = capsys.readouterr().err
     assert e.startswith(f"jaxloc: error: {far}") and len(e.strip().splitlines()) == 1
 
+    # a route given to a config that uses none: a bad file is still an error, a good one a warning
+    mds = _config(tmp_path, "MDS", grp=False)
+    bad = tmp_path / "bad.geojson"
+    bad.write_text('{"type": "LineString", "coordinates": [[-1.2577]]}')
+    assert main(["run", str(seq_dir), "--config", str(mds), "--route", str(bad), "--max-frames", "3", "--out", str(tmp_path / "r0")]) == 2
+    e = capsys.readouterr().err
+    assert e.startswith(f"jaxloc: error: {bad}") and len(e.strip().splitlines()) == 1, e
+    good = seq_dir / "route.geojson"
+    argv = ["run", str(seq_dir), "--config", str(mds), "--route", str(good), "--max-frames", "3", "--no-progress", "--out", str(tmp_path / "r1")]
+    assert main(argv) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if line.startswith("jaxloc: warning:")]
+    assert warned == [f"jaxloc: warning: {good}: the config uses no route (GRP anticipation and the route prior are off); the route is not used"]
+    assert not (tmp_path / "r1" / "trajectory.geojson").exists()
+
 
 def _rrd_rows(path: pathlib.Path) -> tuple[dict, dict]:
     """{entity path: temporal row count} and {entity path: last temporal chunk's record

@@ -69,6 +69,12 @@ def run(args: argparse.Namespace) -> int:
         )
         start = _latlon(args.start_latlon) if args.start_latlon else None
         loaded = resolve_route(seq, cfg, args.route, args.route_fallback, start)
+        if args.route is not None and not cfg.uses_route:
+            from jaxloc.grp import read_route_latlon
+
+            read_route_latlon(args.route)  # a route asked for is read, so a bad file is an error here too
+            warnings.warn(f"{args.route}: the config uses no route (GRP anticipation and the route prior are off); "
+                          "the route is not used", UserWarning, stacklevel=1)  # fmt: skip
     for w in caught:
         print(f"jaxloc: warning: {w.message}", file=sys.stderr)
     bar = None
