@@ -20,12 +20,14 @@ install: $(STAMP)
 
 # Test files are spread over TEST_WORKERS processes, one file per worker at a time (so a
 # module's fixtures are built once); on 2 cores 11 min instead of 20 (XLA compiles
-# are single-threaded). tests/conftest.py orders the files longest first, so the run
-# does not end with one worker on a long file while the other waits.
+# are single-threaded; on the slower 2-core machine of the same kind the suite takes
+# 31 min). tests/conftest.py orders the files longest first, so the run does not end
+# with one worker on a long file while the other waits. The 20 slowest tests are
+# listed at the end, so that the suite's time can be watched.
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=20
 
 demo: $(STAMP)
 	$(BIN)/jaxloc demo
