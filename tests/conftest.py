@@ -20,6 +20,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".cache" / "jax-tests"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(MAX_CACHE_BYTES))  # bounded: reads and writes take a file lock
+# Most tests compile a program and run it a few times, so LLVM's optimisation of the
+# generated code costs more than it saves. Without it (the HLO passes, fusion
+# included, still run), measured alone on 2 cores with an empty cache:
+# tests/test_ba_prior.py 125 s instead of 211, tests/test_reliability_kitti.py (two
+# 51-frame KITTI runs) 163 s instead of 132; the KITTI trajectory still matches its
+# fixture (tests/fixtures/kitti_clip_mds.tum, 1e-3 m). Benchmarks (eval/bench_*.py)
+# and every `jaxloc` command outside the tests keep XLA's default level.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 # `make test` hands whole files to two workers (xdist `loadfile`), each taking the next file
