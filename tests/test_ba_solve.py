@@ -88,7 +88,9 @@ def test_gauge_and_empty_slot_are_held(clean):
     res = _run(clean, weight=weight, free=jnp.arange(K) >= 2, pose_mask=mask, poses=poses, invdepth=invdepth)
     assert np.isfinite(np.asarray(res.poses.wxyz_xyz)).all() and np.isfinite(np.asarray(res.invdepth)).all()
     held = np.array([0, 1, 3])
-    np.testing.assert_allclose(res.poses.wxyz_xyz[held], poses.wxyz_xyz[held], atol=1e-6)
+    # held to float32 rounding: the retraction by a zero step is exact only to a few ulps
+    # (5.8e-7 relative on the garbage pose's 4.08 m, with the tests' unoptimised XLA code)
+    np.testing.assert_allclose(res.poses.wxyz_xyz[held], poses.wxyz_xyz[held], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(res.invdepth[3], 7.0, rtol=1e-6)  # unobserved depth does not move
     t, r = _pose_errors(res.poses, clean.poses_gt)
     assert t[[2, 4]].max() < 2e-3 and r[[2, 4]].max() < 0.02  # the free poses still converge
