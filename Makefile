@@ -20,8 +20,9 @@ install: $(STAMP)
 
 # Test files are spread over TEST_WORKERS processes, one file per worker at a time (so a
 # module's fixtures are built once); on 2 cores 11 min instead of 20 (XLA compiles
-# are single-threaded; on the slower 2-core machine of the same kind the suite takes
-# 31 min). tests/conftest.py orders the files longest first, so the run does not end
+# are single-threaded; on the slower 2-core machine of the same kind the suite took
+# 32 min, 25 min once tests/conftest.py turned off LLVM's optimisation of the tests'
+# programs). tests/conftest.py orders the files longest first, so the run does not end
 # with one worker on a long file while the other waits. The 20 slowest tests are
 # listed at the end, so that the suite's time can be watched.
 TEST_WORKERS ?= 2
