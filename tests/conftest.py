@@ -80,11 +80,12 @@ def rng(request) -> np.random.Generator:
 
 
 # --------------------------------------------------------------------------- a crashed worker
-# Two workers have died under `make test` on the 2-core machine with no failing assertion:
-# one aborted inside XLA while serializing an executable for the persistent cache
-# (`jax/_src/compilation_cache.py`, `executable.serialize()`), one was interrupted by its
-# own channel to the controller (execnet's SIGINT after its reader ended). Neither came
-# back when the same file ran alone. xdist requeues a crashed worker's unfinished file,
+# Three workers have died under `make test` on the 2-core machine with no failing
+# assertion: two aborted inside XLA, one while serializing an executable for the
+# persistent cache (`jax/_src/compilation_cache.py`, `executable.serialize()`), one while
+# compiling (`backend_compile_and_load`); one was interrupted by its own channel to the
+# controller (execnet's SIGINT after its reader ended). None came back when the same
+# file ran alone. xdist requeues a crashed worker's unfinished file,
 # the crashed test included, on a fresh worker, but has already counted the test as
 # failed; here the first crash of a test is reported as "crashed, rerun" (shown in the
 # summary with the worker's message) and its rerun decides; a second crash fails.

@@ -194,7 +194,7 @@ def _budget_checks(dtype):
     y0 = (jnp.zeros((K, 6), dtype), jnp.zeros((K, H, W), dtype))
     rejected = 0
     # one budget for both starts (3 steps: a window's 2 LM updates and the last), so that
-    # each dtype compiles the solve twice, with and without the budget (~20 s each)
+    # the solve compiles twice, with and without the budget (~20 s each)
     for prob, max_steps in ((problem, 3), (far, 3)):
         s_p, s_d, _ = ba.variable_scale(prob, 1e-3)
         runs = {}
