@@ -171,3 +171,30 @@ def test_shipped_weights_load_with_metadata():
     assert model.cfg == jn.NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["net"].items()})
     assert meta["steps"] > 0 and "jaxloc train" in meta["command"] and "seed" in meta
     assert np.isfinite(meta["metrics"]["eval_flow"]["synth_clear_epe"])
+
+
+def test_widened_encoders_compute_the_same_flow_and_learn(tiny_model, rng):
+    # The reference is the narrow network itself: embedding it into wider encoder stages
+    # must leave every output unchanged, while the new channels still receive gradient.
+    wide_cfg = jn.NetConfig(**{**TINY.__dict__, "encoder_dims": (12, 16, 20)})
+    wide = jn.widen(tiny_model, wide_cfg, jax.random.PRNGKey(9))
+    assert wide.cfg == wide_cfg and wide.fnet.blocks[1].conv2.weight.shape == (20, 20, 3, 3)
+    n = lambda m: sum(x.size for x in jax.tree.leaves(eqx.filter(m, eqx.is_array)))
+    assert n(wide) > n(tiny_model)
+    img = jnp.asarray(rng.uniform(size=(2, 40, 56)).astype(np.float32))
+    for a, b in zip(jn.encode(tiny_model, img), jn.encode(wide, img)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    fa, ca, _ = jn.predict_flow(tiny_model, img[:1], img[1:], 2)
+    fb, cb, _ = jn.predict_flow(wide, img[:1], img[1:], 2)
+    np.testing.assert_allclose(fa, fb, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(ca, cb, rtol=1e-4, atol=1e-5)
+    # the new stage-3 channels feed the old ones through a zero block; its gradient is not zero
+    loss = lambda m: jnp.sum(m.encode_features(img) ** 2)
+    g = eqx.filter_grad(loss)(wide)
+    assert float(jnp.abs(g.fnet.blocks[2].conv1.weight[:12, 12:]).max()) > 0
+    assert float(jnp.abs(wide.fnet.blocks[2].conv1.weight[:12, 12:]).max()) == 0
+    # any other change is refused with the reason
+    with pytest.raises(ValueError, match="feature_dim"):
+        jn.widen(tiny_model, jn.NetConfig(**{**TINY.__dict__, "feature_dim": 32}), jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="only grow"):
+        jn.widen(tiny_model, jn.NetConfig(**{**TINY.__dict__, "encoder_dims": (4, 8, 12)}), jax.random.PRNGKey(0))

@@ -39,6 +39,7 @@ from jaxloc.net._train import (
     warm_start as warm_start,
 )
 from jaxloc.net._ba_loss import Windows as Windows, ba_losses as ba_losses
+from jaxloc.net._widen import widen as widen, widening_error as widening_error
 from jaxloc.net._weights import (
     DEFAULT_WEIGHTS as DEFAULT_WEIGHTS,
     default_weights_path as default_weights_path,

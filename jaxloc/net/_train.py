@@ -35,6 +35,7 @@ from jaxloc.net._losses import Batch, flow_losses
 from jaxloc.net._model import CorrespondenceNet
 from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
 from jaxloc.net._weights import load_weights, save_weights
+from jaxloc.net._widen import widen, widening_error
 
 __all__ = [
     "warm_start",
@@ -522,9 +523,15 @@ def train(
     model = CorrespondenceNet(cfg.net, jax.random.PRNGKey(cfg.seed))
     if init_from is not None:
         loaded, _ = load_weights(init_from)
-        if loaded.cfg != cfg.net:
-            raise JaxlocError(init_from, f"network config {loaded.cfg} differs from the training config's {cfg.net}")
-        model = loaded
+        if loaded.cfg == cfg.net:
+            model = loaded
+        elif (why := widening_error(loaded.cfg, cfg.net)) is None:
+            # Wider encoders start from the trained network, computing the same outputs;
+            # the new channels' incoming weights are the seed's initialisation (`model`).
+            model = widen(loaded, cfg.net, jax.random.PRNGKey(cfg.seed))
+            print(f"jaxloc train: encoders widened {tuple(loaded.cfg.encoder_dims)} -> {tuple(cfg.net.encoder_dims)}", file=sys.stderr)
+        else:
+            raise JaxlocError(init_from, f"network config {loaded.cfg} differs from the training config's {cfg.net}: {why}")
     opt_state = optim.init(eqx.filter(model, eqx.is_array))
     start = 0
     best = {"val_epe": float("inf"), "step": -1}
