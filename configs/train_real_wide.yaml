@@ -8,7 +8,7 @@
 #   (add --resume to continue)
 name: small
 seed: 5
-steps: 1000
+steps: 600
 batch: 4
 iters: 4
 gamma: 0.8

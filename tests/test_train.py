@@ -83,6 +83,17 @@ def test_few_steps_reduce_the_loss_with_finite_nonzero_gradients():
                 assert any(not np.array_equal(x, y) for x, y in zip(la, lb)), f"no gradient reached {name}"
     print(losses)
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
+    # A batch whose loss is not finite (one NaN pixel) is skipped: weights and Adam state stay
+    # bitwise as they were, and the next finite batch trains as before.
+    assert float(m["skipped"]) == 0
+    bad = eqx.tree_at(lambda x: x.image1, batch, batch.image1.at[0, 5, 7].set(jnp.nan))
+    model2, opt_state2, m2 = step(model, opt_state, bad)
+    assert not np.isfinite(float(m2["loss"])) and float(m2["skipped"]) == 1
+    for x, y in zip(jax.tree.leaves((eqx.filter(model, eqx.is_array), opt_state)), jax.tree.leaves((eqx.filter(model2, eqx.is_array), opt_state2))):
+        np.testing.assert_array_equal(x, y)
+    model3, _, m3 = step(model2, opt_state2, batch)
+    assert float(m3["skipped"]) == 0 and np.isfinite(float(m3["loss"]))
+    assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(eqx.filter(model2, eqx.is_array)), jax.tree.leaves(eqx.filter(model3, eqx.is_array))))
 
 
 def test_bank_batches_and_warm_starts(tmp_path):

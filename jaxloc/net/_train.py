@@ -377,9 +377,18 @@ def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
     @eqx.filter_jit
     def step(model, opt_state, batch: Batch, windows=None):
         (loss, metrics), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model, batch, windows)
-        updates, opt_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
-        model = eqx.apply_updates(model, updates)
-        metrics["grad_norm"] = optax.tree.norm(grads)
+        updates, new_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
+        new_model = eqx.apply_updates(model, updates)
+        grad_norm = optax.tree.norm(grads)
+        # One non-finite batch (a degenerate BA window, a NaN in one lookup) would turn every
+        # weight and Adam moment into NaN through the clipped update; such a step is skipped
+        # and counted instead, so the run goes on from the last finite weights.
+        finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)
+        model = eqx.combine(keep(eqx.filter(new_model, eqx.is_array), eqx.filter(model, eqx.is_array)), eqx.filter(model, lambda x: not eqx.is_array(x)))
+        opt_state = keep(new_state, opt_state)
+        metrics["grad_norm"] = grad_norm
+        metrics["skipped"] = 1.0 - finite.astype(jnp.float32)
         return model, opt_state, metrics
 
     return step
@@ -574,17 +583,22 @@ def train(
     metrics: dict[str, Any] = {}
     step = start
     ema = None
+    skipped = 0
     try:
         while step < cfg.steps:
             s, b = prefetch.get()
             model, opt_state, m = step_fn(model, opt_state, *_to_batch(b))
             step = s + 1
+            skipped += int(m.pop("skipped") > 0)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 m = {k: float(v) for k, v in m.items()}
-                ema = m if ema is None else {k: 0.9 * ema[k] + 0.1 * m[k] for k in m}
+                if np.isfinite(m["loss"]):
+                    ema = m if ema is None else {k: 0.9 * ema[k] + 0.1 * m[k] for k in m}
+                m["skipped_steps"] = skipped  # non-finite steps skipped so far in this invocation
                 log.write(json.dumps({"kind": "train", "step": step, "time_s": round(time.time() - t_start, 1), **m}) + "\n")
                 log.flush()
-                bar.set_postfix(loss=f"{ema['loss']:.3f}", epe=f"{ema['epe']:.2f}", conf=f"{ema['conf_mean']:.2f}")
+                if ema is not None:
+                    bar.set_postfix(loss=f"{ema['loss']:.3f}", epe=f"{ema['epe']:.2f}", conf=f"{ema['conf_mean']:.2f}")
             bar.update(step - bar.n)
             if step % cfg.val_every == 0 or step == cfg.steps:
                 v = _validate(model, cfg, val, val_windows)
