@@ -11,13 +11,34 @@ from typing import IO
 __all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_writer", "check_output_dir"]
 
 
+def _read_umask() -> int:
+    # Read once at import, before any thread of the process can create files: setting the
+    # umask to read it is process-wide.
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+# What ``open(path, "w")`` would give a new file (0o644 under the usual umask 022).
+_NEW_FILE_MODE = 0o666 & ~_read_umask()
+
+
 def atomic_writer(path: str | os.PathLike, write: Callable[[IO], None], mode: str = "w") -> None:
-    """Call ``write(f)`` on a temporary file next to ``path``, then rename it into place."""
+    """Call ``write(f)`` on a temporary file next to ``path``, then rename it into place.
+
+    The file gets the permissions a plain ``open`` would give it: those of the file it
+    replaces, else ``0o666`` less the umask (the temporary file starts at ``0o600``).
+    """
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
+    try:
+        perms = os.stat(path).st_mode & 0o7777
+    except OSError:
+        perms = _NEW_FILE_MODE
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=d)
     try:
+        os.fchmod(fd, perms)
         with os.fdopen(fd, mode, **({"encoding": "utf-8"} if "b" not in mode else {})) as f:
             write(f)
             f.flush()

@@ -526,3 +526,22 @@ def test_a_write_refused_mid_run_is_one_line(seq, tmp_path, capsys, monkeypatch)
     assert main(["run", str(seq), "--config", str(_config(tmp_path)), "--out", str(out), "--no-progress", "--max-frames", "8"]) == 2
     _one_error(_err_lines(capsys)[1], out / "trajectory.tum", "no space left on device")
     assert len(read_tum(out / "trajectory.tum.partial")) == 8  # the computed poses are kept
+
+
+def test_atomic_writes_give_the_permissions_of_a_plain_open(tmp_path):
+    # The reference is open() itself: a results file written atomically must be as readable
+    # by others as one written directly (mkstemp's temporary file starts at 0o600).
+    import stat
+
+    from jaxloc.io import atomic_write_bytes, atomic_write_text
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    atomic_write_text(tmp_path / "a.txt", "x")
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == stat.S_IMODE(plain.stat().st_mode)
+    # a file that exists keeps its mode when it is replaced
+    (tmp_path / "b.bin").write_bytes(b"0")
+    (tmp_path / "b.bin").chmod(0o640)
+    atomic_write_bytes(tmp_path / "b.bin", b"12")
+    assert (tmp_path / "b.bin").read_bytes() == b"12" and stat.S_IMODE((tmp_path / "b.bin").stat().st_mode) == 0o640
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
