@@ -177,7 +177,7 @@ def test_widened_encoders_compute_the_same_flow_and_learn(tiny_model, rng):
     # The reference is the narrow network itself: embedding it into wider encoder stages
     # must leave every output unchanged, while the new channels still receive gradient.
     wide_cfg = jn.NetConfig(**{**TINY.__dict__, "encoder_dims": (12, 16, 20)})
-    wide = jn.widen(tiny_model, wide_cfg, jax.random.PRNGKey(9))
+    wide = jn.widen(tiny_model, jn.CorrespondenceNet(wide_cfg, jax.random.PRNGKey(9)))
     assert wide.cfg == wide_cfg and wide.fnet.blocks[1].conv2.weight.shape == (20, 20, 3, 3)
     n = lambda m: sum(x.size for x in jax.tree.leaves(eqx.filter(m, eqx.is_array)))
     assert n(wide) > n(tiny_model)
@@ -195,6 +195,6 @@ def test_widened_encoders_compute_the_same_flow_and_learn(tiny_model, rng):
     assert float(jnp.abs(wide.fnet.blocks[2].conv1.weight[:12, 12:]).max()) == 0
     # any other change is refused with the reason
     with pytest.raises(ValueError, match="feature_dim"):
-        jn.widen(tiny_model, jn.NetConfig(**{**TINY.__dict__, "feature_dim": 32}), jax.random.PRNGKey(0))
+        jn.widen(tiny_model, jn.CorrespondenceNet(jn.NetConfig(**{**TINY.__dict__, "feature_dim": 32}), jax.random.PRNGKey(0)))
     with pytest.raises(ValueError, match="only grow"):
-        jn.widen(tiny_model, jn.NetConfig(**{**TINY.__dict__, "encoder_dims": (4, 8, 12)}), jax.random.PRNGKey(0))
+        jn.widen(tiny_model, jn.CorrespondenceNet(jn.NetConfig(**{**TINY.__dict__, "encoder_dims": (4, 8, 12)}), jax.random.PRNGKey(0)))

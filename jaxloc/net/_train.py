@@ -35,7 +35,7 @@ from jaxloc.net._losses import Batch, flow_losses
 from jaxloc.net._model import CorrespondenceNet
 from jaxloc.net._pairs import KINDS, PRESETS, sample_pair
 from jaxloc.net._weights import load_weights, save_weights
-from jaxloc.net._widen import widen, widening_error
+from jaxloc.net._widen import widen
 
 __all__ = [
     "warm_start",
@@ -377,15 +377,17 @@ def make_train_step(cfg: TrainConfig, optim: optax.GradientTransformation):
     @eqx.filter_jit
     def step(model, opt_state, batch: Batch, windows=None):
         (loss, metrics), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model, batch, windows)
-        updates, new_state = optim.update(grads, opt_state, eqx.filter(model, eqx.is_array))
-        new_model = eqx.apply_updates(model, updates)
+        params, static = eqx.partition(model, eqx.is_array)
+        updates, new_state = optim.update(grads, opt_state, params)
         grad_norm = optax.tree.norm(grads)
         # One non-finite batch (a degenerate BA window, a NaN in one lookup) would turn every
         # weight and Adam moment into NaN through the clipped update; such a step is skipped
-        # and counted instead, so the run goes on from the last finite weights.
+        # and counted instead, so the run goes on from the last finite weights. Selected
+        # here rather than with optax.apply_if_finite, which wraps the optimiser state: the
+        # checkpoints written before would no longer resume.
         finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)
-        model = eqx.combine(keep(eqx.filter(new_model, eqx.is_array), eqx.filter(model, eqx.is_array)), eqx.filter(model, lambda x: not eqx.is_array(x)))
+        model = eqx.combine(keep(eqx.apply_updates(params, updates), params), static)
         opt_state = keep(new_state, opt_state)
         metrics["grad_norm"] = grad_norm
         metrics["skipped"] = 1.0 - finite.astype(jnp.float32)
@@ -534,13 +536,14 @@ def train(
         loaded, _ = load_weights(init_from)
         if loaded.cfg == cfg.net:
             model = loaded
-        elif (why := widening_error(loaded.cfg, cfg.net)) is None:
+        else:
             # Wider encoders start from the trained network, computing the same outputs;
             # the new channels' incoming weights are the seed's initialisation (`model`).
-            model = widen(loaded, cfg.net, jax.random.PRNGKey(cfg.seed))
+            try:
+                model = widen(loaded, model)
+            except ValueError as e:
+                raise JaxlocError(init_from, f"network config {loaded.cfg} differs from the training config's {cfg.net}: {e}") from None
             print(f"jaxloc train: encoders widened {tuple(loaded.cfg.encoder_dims)} -> {tuple(cfg.net.encoder_dims)}", file=sys.stderr)
-        else:
-            raise JaxlocError(init_from, f"network config {loaded.cfg} differs from the training config's {cfg.net}: {why}")
     opt_state = optim.init(eqx.filter(model, eqx.is_array))
     start = 0
     best = {"val_epe": float("inf"), "step": -1}
@@ -583,18 +586,18 @@ def train(
     metrics: dict[str, Any] = {}
     step = start
     ema = None
-    skipped = 0
+    skipped = jnp.zeros((), jnp.int32)  # summed on the device: no wait for each step to end
     try:
         while step < cfg.steps:
             s, b = prefetch.get()
             model, opt_state, m = step_fn(model, opt_state, *_to_batch(b))
             step = s + 1
-            skipped += int(m.pop("skipped") > 0)
+            skipped = skipped + (m.pop("skipped") > 0)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 m = {k: float(v) for k, v in m.items()}
                 if np.isfinite(m["loss"]):
                     ema = m if ema is None else {k: 0.9 * ema[k] + 0.1 * m[k] for k in m}
-                m["skipped_steps"] = skipped  # non-finite steps skipped so far in this invocation
+                m["skipped_steps"] = int(skipped)  # non-finite steps skipped so far in this invocation
                 log.write(json.dumps({"kind": "train", "step": step, "time_s": round(time.time() - t_start, 1), **m}) + "\n")
                 log.flush()
                 if ema is not None:

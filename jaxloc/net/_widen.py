@@ -30,8 +30,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import PRNGKeyArray
-
 from jaxloc.net._config import NetConfig
 from jaxloc.net._model import CorrespondenceNet
 
@@ -65,20 +63,19 @@ def _embed(old: np.ndarray, fresh: np.ndarray) -> np.ndarray:
     return out
 
 
-def widen(model: CorrespondenceNet, cfg: NetConfig, key: PRNGKeyArray) -> CorrespondenceNet:
-    """`model` embedded in a network of config `cfg` (wider `encoder_dims`), same outputs.
+def widen(model: CorrespondenceNet, into: CorrespondenceNet) -> CorrespondenceNet:
+    """`model` embedded in `into`, a network with wider `encoder_dims`: same outputs.
 
-    The new channels' incoming weights are those of ``CorrespondenceNet(cfg, key)``.
+    The new channels' incoming weights are those of `into` (a fresh initialisation).
     Raises ``ValueError`` (with :func:`widening_error`'s reason) for any other change.
     """
-    why = widening_error(model.cfg, cfg)
+    why = widening_error(model.cfg, into.cfg)
     if why is not None:
         raise ValueError(why)
-    fresh = CorrespondenceNet(cfg, key)
     old_leaves, _ = jax.tree.flatten(eqx.filter(model, eqx.is_array))
-    new_leaves, treedef = jax.tree.flatten(eqx.filter(fresh, eqx.is_array))
+    new_params, static = eqx.partition(into, eqx.is_array)
+    new_leaves, treedef = jax.tree.flatten(new_params)
     if len(old_leaves) != len(new_leaves):  # a layer that exists in only one of them
         raise ValueError(f"the networks have {len(old_leaves)} and {len(new_leaves)} weight arrays")
     leaves = [jnp.asarray(_embed(np.asarray(a), np.asarray(b))) for a, b in zip(old_leaves, new_leaves)]
-    _, static = eqx.partition(fresh, eqx.is_array)
     return eqx.combine(jax.tree.unflatten(treedef, leaves), static)
