@@ -25,9 +25,16 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(MAX_CACHE_BYTES))  #
 # included, still run), measured alone on 2 cores with an empty cache:
 # tests/test_ba_prior.py 125 s instead of 211, tests/test_reliability_kitti.py (two
 # 51-frame KITTI runs) 163 s instead of 132; the KITTI trajectory still matches its
-# fixture (tests/fixtures/kitti_clip_mds.tum, 1e-3 m). Benchmarks (eval/bench_*.py)
-# and every `jaxloc` command outside the tests keep XLA's default level.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# fixture (tests/fixtures/kitti_clip_mds.tum, 1e-3 m). XLA:CPU's older loop emitters
+# for fusions (`xla_cpu_use_fusion_emitters=false`) compile faster again: with both, on
+# clean clones of the 2-core machine, the tests' seconds summed over both workers are
+# 1756 instead of 2747 (tests/test_ba_prior.py 85 s instead of 176),
+# and tests/test_reliability_kitti.py alone 138 s instead of 167. The emitters fuse a
+# program's loops differently, so two different programs that compute the same value
+# in the same order may round it differently (tests/test_ba_solve.py, `_budget_checks`).
+# Benchmarks (eval/bench_*.py) and every `jaxloc` command outside the tests keep XLA's
+# defaults.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false")
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 # `make test` hands whole files to two workers (xdist `loadfile`), each taking the next file
@@ -36,10 +43,11 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 # Order by seconds per file in a `pytest --durations=0` run on 2 cores; files not listed
 # run after these, in their usual order.
 _LONGEST_FIRST = (
-    "test_ba_prior.py", "test_ba_loss.py", "test_reliability.py", "test_sweep.py", "test_slam.py",
-    "test_reliability_kitti.py", "test_route_faults.py", "test_classical.py", "test_net.py", "test_repeats.py",
-    "test_ba_reference.py", "test_eval.py", "test_synth_sampler.py", "test_grp_anticipation.py", "test_slam_cli.py",
-    "test_synth_osm.py", "test_ba_solve.py", "test_train.py", "test_photo.py", "test_data_rosbag.py", "test_geometry.py",
+    "test_reliability_kitti.py", "test_route_faults.py", "test_reliability.py", "test_slam.py", "test_ba_loss.py",
+    "test_eval.py", "test_ba_prior.py", "test_slam_cli.py", "test_classical.py", "test_train.py", "test_net.py",
+    "test_repeats.py", "test_photo.py", "test_data_rosbag.py", "test_synth_osm.py", "test_sweep.py",
+    "test_synth_sampler.py", "test_ba_solve.py", "test_grp_anticipation.py", "test_ba_reference.py",
+    "test_route_online.py", "test_synth.py", "test_real_bank.py", "test_geometry.py",
 )  # fmt: skip
 
 

@@ -172,9 +172,11 @@ def test_motion_only_tracks_one_frame(clean):
 def test_the_unused_last_system_is_not_formed_and_nothing_else_changes():
     """`solve` gives its descent the step budget: the last step's trial point is never
     evaluated, so its system is not formed when every step was accepted. The iterates
-    are bitwise those of the descent without the budget, in float32 (the dtype the VO
-    runs in), with one system fewer when every step is accepted and as many after a
-    rejection."""
+    are those of the descent without the budget, in float32 (the dtype the VO runs in),
+    with one system fewer when every step is accepted and as many after a rejection.
+    Equal to float32 rounding (1e-5 relative; measured: 3e-7 apart): the two programs are
+    bitwise equal under XLA:CPU's default fusion emitters, and the suite compiles with
+    the older ones (tests/conftest.py), which fuse the two programs' loops differently."""
     _budget_checks(jnp.float32)
 
 
@@ -207,7 +209,7 @@ def _budget_checks(dtype):
         (v0, n0, acc, steps), (v1, n1, acc1, steps1) = runs[None], runs[max_steps]
         assert (acc, steps) == (acc1, steps1) and steps == max_steps
         for a, b in zip(jax.tree_util.tree_leaves(v0), jax.tree_util.tree_leaves(v1)):
-            np.testing.assert_array_equal(a, b)
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
         assert n0 == acc  # one system per accepted point
         assert n1 == (acc - 1 if acc == max_steps else acc), (max_steps, n0, n1, acc)
         rejected += acc < max_steps

@@ -204,7 +204,8 @@ def test_prediction_and_tracking_are_bounded_by_the_top_speed(world, oracle_run)
     back = jaxlie.SE3.from_translation(jnp.array([0.0, 0.0, -20.0]))
     t = jnp.asarray(float(frames.t[-2]))
     bad = eqx.tree_at(lambda s: (s.T_prev, s.t_frame, s.t_fresh), state, (state.T_world_cam @ back, t, t))
-    d = slam.decide(pipe, params, grp.empty_route(), bad, jax.tree.map(lambda x: x[-1], frames))
+    # jitted: one program compiles in less time than the step's ops take one by one
+    d = eqx.filter_jit(slam.decide)(pipe, params, grp.empty_route(), bad, jax.tree.map(lambda x: x[-1], frames))
     dt = float(frames.t[-1] - frames.t[-2])
     bound = float(params.grp.max_speed) * dt
     step_pred = float(jnp.linalg.norm(d.T_pred.translation() - state.T_world_cam.translation()))
