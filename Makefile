@@ -22,7 +22,8 @@ install: $(STAMP)
 # module's fixtures are built once); on 2 cores 11 min instead of 20 (XLA compiles
 # are single-threaded; on the slower 2-core machine of the same kind the suite took
 # 32 min, 25 min once tests/conftest.py turned off LLVM's optimisation of the tests'
-# programs). tests/conftest.py orders the files longest first, so the run does not end
+# programs, 23 min on a clean clone before the tests compiled with XLA:CPU's older
+# fusion emitters and 18 min after). tests/conftest.py orders the files longest first, so the run does not end
 # with one worker on a long file while the other waits. The 20 slowest tests are
 # listed at the end, so that the suite's time can be watched.
 TEST_WORKERS ?= 2
