@@ -31,7 +31,8 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(MAX_CACHE_BYTES))  #
 # 1756 instead of 2747 (tests/test_ba_prior.py 85 s instead of 176),
 # and tests/test_reliability_kitti.py alone 138 s instead of 167. The emitters fuse a
 # program's loops differently, so two different programs that compute the same value
-# in the same order may round it differently (tests/test_ba_solve.py, `_budget_checks`).
+# in the same order may round it differently (tests/test_ba_solve.py's step-budget test
+# runs its bitwise checks in a child process without this flag).
 # Benchmarks (eval/bench_*.py) and every `jaxloc` command outside the tests keep XLA's
 # defaults.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false")

@@ -8,6 +8,11 @@ inverse-depth clamp, and failures returned as values.
 
 from __future__ import annotations
 
+import os
+import pathlib
+import subprocess
+import sys
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -174,10 +179,13 @@ def test_the_unused_last_system_is_not_formed_and_nothing_else_changes():
     evaluated, so its system is not formed when every step was accepted. The iterates
     are those of the descent without the budget, in float32 (the dtype the VO runs in),
     with one system fewer when every step is accepted and as many after a rejection.
-    Equal to float32 rounding (1e-5 relative; measured: 3e-7 apart): the two programs are
-    bitwise equal under XLA:CPU's default fusion emitters, and the suite compiles with
-    the older ones (tests/conftest.py), which fuse the two programs' loops differently."""
-    _budget_checks(jnp.float32)
+    Bitwise under XLA:CPU's default fusion emitters, which the VO compiles with: the
+    suite's older ones (tests/conftest.py) fuse the two programs' loops differently
+    (measured: 3e-7 apart), so the checks run in a process without that flag."""
+    env = dict(os.environ, XLA_FLAGS=os.environ.get("XLA_FLAGS", "").replace("--xla_cpu_use_fusion_emitters=false", ""))
+    child = "import jax.numpy as jnp, test_ba_solve as t; t._budget_checks(jnp.float32)"
+    proc = subprocess.run([sys.executable, "-c", child], cwd=pathlib.Path(__file__).parent, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-4000:]
 
 
 def _budget_checks(dtype):
@@ -209,7 +217,7 @@ def _budget_checks(dtype):
         (v0, n0, acc, steps), (v1, n1, acc1, steps1) = runs[None], runs[max_steps]
         assert (acc, steps) == (acc1, steps1) and steps == max_steps
         for a, b in zip(jax.tree_util.tree_leaves(v0), jax.tree_util.tree_leaves(v1)):
-            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+            np.testing.assert_array_equal(a, b)
         assert n0 == acc  # one system per accepted point
         assert n1 == (acc - 1 if acc == max_steps else acc), (max_steps, n0, n1, acc)
         rejected += acc < max_steps

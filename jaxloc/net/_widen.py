@@ -30,6 +30,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 from jaxloc.net._config import NetConfig
 from jaxloc.net._model import CorrespondenceNet
 
