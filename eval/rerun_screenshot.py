@@ -20,6 +20,7 @@ import pathlib
 import shutil
 import socket
 import sys
+import tempfile
 import time
 
 from jaxloc.cli import Parser, script
@@ -54,34 +55,53 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
         port = s.getsockname()[1]
     os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
     os.environ.setdefault("RUST_LOG", "error")  # the viewer logs its start-up to our stderr otherwise
-    try:
-        viewer = rr.Viewer.spawn(headless=not windowed, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
-                                 extra_args=["--window-size", f"{width}x{height}"])  # fmt: skip
-    except Exception as e:  # no Vulkan device, a viewer that exits at start: one line
-        raise JaxlocError("rerun", f"cannot start the {'windowed' if windowed else 'headless'} viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    try:
-        opened = viewer.open([os.fspath(rrd.resolve())])
-        if not opened.store_ids:
-            raise JaxlocError(rrd, "the viewer opened no recording from it")
-        deadline = time.monotonic() + timeout_s
-        state = viewer.get_state()
-        while state.loading:
-            if time.monotonic() > deadline:
-                raise JaxlocError(rrd, f"the viewer was still loading it after {timeout_s:.0f} s")
-            time.sleep(0.5)
+    draw = "windowed" if windowed else "headless"
+    with tempfile.TemporaryFile() as log:
+        # the viewer writes to the stderr it inherits; a viewer that cannot draw panics
+        # there with a Rust backtrace, so it gets a file instead, and its first line of
+        # complaint goes into our one-line error
+        saved = os.dup(2)
+        try:
+            os.dup2(log.fileno(), 2)
+            viewer = rr.Viewer.spawn(headless=not windowed, port=port, hide_welcome_screen=True, executable_path=os.fspath(viewer_bin),
+                                     extra_args=["--window-size", f"{width}x{height}"])  # fmt: skip
+        except Exception as e:  # a viewer that exits at start: one line
+            raise JaxlocError("rerun", f"cannot start the {draw} viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        try:
+            try:
+                opened = viewer.open([os.fspath(rrd.resolve())])
+            except ConnectionError:  # the viewer started, then exited before answering
+                log.seek(0)
+                said = next((ln.strip() for ln in log.read().decode(errors="replace").splitlines() if "panicked" in ln or "rror" in ln), "")
+                raise JaxlocError("rerun", f"the {draw} viewer exited before opening the recording ({said or 'no message'}); without a GPU it "
+                                  "draws through a software Vulkan device such as Mesa's llvmpipe (Debian's mesa-vulkan-drivers)") from None
+            if not opened.store_ids:
+                raise JaxlocError(rrd, "the viewer opened no recording from it")
+            deadline = time.monotonic() + timeout_s
             state = viewer.get_state()
-        rec = next(r for r in state.recordings if r.store_id == state.active_recording)
-        frames = next((t for t in rec.timelines if t.name == "frame"), None)
-        if frames is None:
-            raise JaxlocError(rrd, "the recording has no 'frame' timeline (not a jaxloc run?)")
-        k = frames.end if frame is None else frame
-        if not frames.start <= k <= frames.end:
-            raise JaxlocError(rrd, f"frame {k} is outside the recording's {frames.start}..{frames.end}")
-        viewer.set_time("frame", sequence=int(k), play_state="paused")
-        time.sleep(_SETTLE_S)
-        png = viewer.take_screenshot()
-    finally:
-        viewer.quit()
+            while state.loading:
+                if time.monotonic() > deadline:
+                    raise JaxlocError(rrd, f"the viewer was still loading it after {timeout_s:.0f} s")
+                time.sleep(0.5)
+                state = viewer.get_state()
+            rec = next(r for r in state.recordings if r.store_id == state.active_recording)
+            frames = next((t for t in rec.timelines if t.name == "frame"), None)
+            if frames is None:
+                raise JaxlocError(rrd, "the recording has no 'frame' timeline (not a jaxloc run?)")
+            k = frames.end if frame is None else frame
+            if not frames.start <= k <= frames.end:
+                raise JaxlocError(rrd, f"frame {k} is outside the recording's {frames.start}..{frames.end}")
+            viewer.set_time("frame", sequence=int(k), play_state="paused")
+            time.sleep(_SETTLE_S)
+            png = viewer.take_screenshot()
+        finally:
+            try:
+                viewer.quit()
+            except ConnectionError:  # already gone
+                pass
     atomic_write_bytes(out, png)  # makes the folder
     return int(k)
 

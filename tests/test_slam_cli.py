@@ -237,9 +237,10 @@ def _vulkan_device() -> bool:
 
 
 @pytest.mark.skipif(not _vulkan_device(), reason="Rerun's viewer draws through Vulkan (no driver; Debian: mesa-vulkan-drivers)")
-def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys, monkeypatch):
+def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capfd, monkeypatch):
     """eval/rerun_screenshot.py on a small recording: a PNG of the viewer's size at the
-    last frame, its image view showing the logged image; bad input is one line, exit 2."""
+    last frame, its image view showing the logged image; bad input is one line, exit 2
+    (the viewer's own stderr included: capfd reads the file descriptors)."""
     rr = pytest.importorskip("rerun", reason="the Rerun log needs jaxloc[viz] (rerun-sdk)")
     import cv2
 
@@ -261,7 +262,7 @@ def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys, monkeypatch
     rec.disconnect()
     out, first = tmp_path / "shot.png", tmp_path / "first.png"
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--width", "800", "--height", "500"]) == 0
-    assert "frame 4" in capsys.readouterr().out
+    assert "frame 4" in capfd.readouterr().out
     assert rerun_screenshot.main([str(rrd), "--out", str(first), "--frame", "0", "--width", "800", "--height", "500"]) == 0
     shot, black = (cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in (out, first))
     assert shot.shape[1] in (800, 1600) and shot.shape[0] * 8 == shot.shape[1] * 5  # points, or pixels at 2x
@@ -273,10 +274,20 @@ def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capsys, monkeypatch
     assert white[0] - white[1] > 0.1 * panel / 16, white
     missing = tmp_path / "missing.rrd"
     assert rerun_screenshot.main([str(missing), "--out", str(out)]) == 2
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     assert err.startswith(f"jaxloc: error: {missing}: no such recording") and len(err.strip().splitlines()) == 1
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--frame", "9"]) == 2
-    assert "outside the recording's 0..4" in capsys.readouterr().err
+    assert "outside the recording's 0..4" in capfd.readouterr().err
     monkeypatch.delenv("DISPLAY", raising=False)
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--windowed"]) == 2
-    assert capsys.readouterr().err.startswith("jaxloc: error: --windowed: no DISPLAY")
+    assert capfd.readouterr().err.startswith("jaxloc: error: --windowed: no DISPLAY")
+    # a machine with no Vulkan device (the loader pointed at a driver list that does not
+    # exist): the viewer panics at start with a Rust backtrace on its stderr; the script
+    # reports it in one line and writes nothing
+    monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "no_icd.json"))
+    monkeypatch.setenv("VK_DRIVER_FILES", str(tmp_path / "no_icd.json"))
+    none = tmp_path / "none.png"
+    assert rerun_screenshot.main([str(rrd), "--out", str(none), "--width", "400", "--height", "300"]) == 2
+    err = capfd.readouterr().err
+    assert err.startswith("jaxloc: error: rerun: the headless viewer exited before opening the recording") and len(err.strip().splitlines()) == 1, err
+    assert not none.exists()
