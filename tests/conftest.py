@@ -38,9 +38,9 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(MAX_CACHE_BYTES))  #
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false")
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
-# `make test` hands whole files to two workers (xdist `loadfile`), each taking the next file
+# `make test` hands whole files to its workers (xdist `loadfile`), each taking the next file
 # in collection order when it is done: the longest files first, so the run does not end
-# with one worker on a long file while the other waits (longest-processing-time-first).
+# with one worker on a long file while the others wait (longest-processing-time-first).
 # Order by seconds per file in a `pytest --durations=0` run on 2 cores; files not listed
 # run after these, in their usual order.
 _LONGEST_FIRST = (

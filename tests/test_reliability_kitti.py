@@ -2,7 +2,7 @@
 method's trajectory on it as a regression reference.
 
 A file of its own: at ~130 s it is the longest reliability test, and the test files are
-spread over the CI's two workers one file at a time (Makefile).
+spread over the CI's workers one file at a time (Makefile).
 """
 
 from __future__ import annotations
