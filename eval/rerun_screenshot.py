@@ -75,7 +75,7 @@ def screenshot(rrd: pathlib.Path, out: pathlib.Path, *, width: int, height: int,
                 opened = viewer.open([os.fspath(rrd.resolve())])
             except ConnectionError:  # the viewer started, then exited before answering
                 log.seek(0)
-                said = next((ln.strip() for ln in log.read().decode(errors="replace").splitlines() if "panicked" in ln or "rror" in ln), "")
+                said = next((ln.strip() for ln in log.read().decode(errors="replace").splitlines() if "panicked" in ln or "error" in ln.lower()), "")
                 raise JaxlocError("rerun", f"the {draw} viewer exited before opening the recording ({said or 'no message'}); without a GPU it "
                                   "draws through a software Vulkan device such as Mesa's llvmpipe (Debian's mesa-vulkan-drivers)") from None
             if not opened.store_ids:

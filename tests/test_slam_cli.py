@@ -233,7 +233,7 @@ def test_run_logs_a_rerun_recording(seq_dir, tmp_path, capsys):
 
 def _vulkan_device() -> bool:
     """A Vulkan driver is installed (a GPU's, or Mesa's software llvmpipe): the viewer draws through it."""
-    return any(pathlib.Path(d).glob("*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
+    return any(any(pathlib.Path(d).glob("*.json")) for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
 
 
 @pytest.mark.skipif(not _vulkan_device(), reason="Rerun's viewer draws through Vulkan (no driver; Debian: mesa-vulkan-drivers)")
@@ -281,9 +281,23 @@ def test_a_recording_screenshots_in_rerun_s_viewer(tmp_path, capfd, monkeypatch)
     monkeypatch.delenv("DISPLAY", raising=False)
     assert rerun_screenshot.main([str(rrd), "--out", str(out), "--windowed"]) == 2
     assert capfd.readouterr().err.startswith("jaxloc: error: --windowed: no DISPLAY")
-    # a machine with no Vulkan device (the loader pointed at a driver list that does not
-    # exist): the viewer panics at start with a Rust backtrace on its stderr; the script
-    # reports it in one line and writes nothing
+
+
+def test_a_machine_without_a_vulkan_device_gets_one_line_from_the_screenshot(tmp_path, capfd, monkeypatch):
+    """No Vulkan device (the loader pointed at a driver list that does not exist, so this
+    runs on any machine): the viewer panics at start with a Rust backtrace on the stderr
+    it inherits; the script reports it in one line, exit 2, and writes nothing."""
+    rr = pytest.importorskip("rerun", reason="the Rerun log needs jaxloc[viz] (rerun-sdk)")
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "eval"))
+    import rerun_screenshot
+
+    rrd = tmp_path / "small.rrd"
+    rec = rr.RecordingStream("jaxloc")
+    rec.save(str(rrd))
+    rec.set_time("frame", sequence=0)
+    rec.log("plots/confidence", rr.Scalars(0.05))
+    rec.flush()
+    rec.disconnect()
     monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "no_icd.json"))
     monkeypatch.setenv("VK_DRIVER_FILES", str(tmp_path / "no_icd.json"))
     none = tmp_path / "none.png"
