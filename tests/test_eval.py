@@ -167,6 +167,25 @@ def test_eval_errors_are_one_line(scene, tmp_path, capsys):
     assert not (tmp_path / "o" / "results.csv").exists()
 
 
+def test_a_suite_s_methods_are_checked_before_its_drives_are_rendered(tmp_path, capsys):
+    # a 600-frame drive takes minutes to render: a typo in a config path or a --set key
+    # must be reported first, with the drive still unrendered
+    cache = tmp_path / "cache"
+    suite = tmp_path / "suite.yaml"
+    suite.write_text("name: s\nconfigs: [nowhere/mds.yaml]\nsequences:\n  - {name: a, preset: clear, frames: 600, seed: 1}\n")
+    args = ["eval", "--suite", str(suite), "--cache-dir", str(cache), "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "o1")]) == 2
+    line = _err(capsys)
+    assert line.startswith(f"jaxloc: error: {suite}: method config 'nowhere/mds.yaml': no such file"), line
+    assert str(tmp_path) in line  # names where it looked besides the working directory
+    suite.write_text(f"name: s\nconfigs: [{MDS}]\nsequences:\n  - {{name: a, preset: clear, frames: 600, seed: 1}}\n")
+    assert main([*args, "--set", "frontend.updte_iters=2", "--out", str(tmp_path / "o2")]) == 2
+    assert "updte_iters" in _err(capsys)
+    assert main([*args, "--configs", str(tmp_path / "x.yaml"), "--out", str(tmp_path / "o3")]) == 2
+    assert "no such method config" in _err(capsys)
+    assert not cache.exists() or not any(cache.iterdir())
+
+
 def test_suite_renders_once_and_caches(tmp_path, monkeypatch):
     from jaxloc.evaluate import _suite
     from jaxloc.evaluate import load_suite, ensure_suite

@@ -8,8 +8,12 @@ import dataclasses
 import pathlib
 import shlex
 import sys
+from typing import TYPE_CHECKING
 
 from jaxloc.errors import JaxlocError
+
+if TYPE_CHECKING:
+    from jaxloc.evaluate import Suite
 
 
 def add_parser(subparsers) -> None:
@@ -52,13 +56,46 @@ def add_eval_arguments(p) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, list[str]]:
-    """(sequence paths, names, configs, thresholds, overrides) from the command line and suite."""
-    from jaxloc.evaluate import ensure_suite, load_suite
-    from jaxloc.evaluate import resolve_path
+@dataclasses.dataclass(frozen=True)
+class _Inputs:
+    """What the command line and a suite ask for, before any sequence is rendered.
 
-    seqs, names = list(args.seq_dirs), [None] * len(args.seq_dirs)
+    `seq_dirs` are the positional folders; `suite` (with its folder `base`) holds the
+    suite's sequences still to be found or rendered (:meth:`sequences`), so that the
+    configs, `--set` and `--thresholds` are checked first: a typo must not cost the
+    minutes a 600-frame drive takes to render."""
+
+    seq_dirs: tuple[str, ...]
+    configs: tuple[str, ...]
+    thresholds: tuple[float, ...] | None
+    overrides: tuple[str, ...]
+    suite: Suite | None = None
+    base: pathlib.Path | None = None
+
+    def sequences(self, args) -> tuple[list[str], list[str]]:
+        """(sequence paths, names): the positional folders, then the suite's (rendered
+        into the cache where missing)."""
+        from jaxloc.evaluate import ensure_suite, unique_names
+
+        seqs, names = list(self.seq_dirs), [None] * len(self.seq_dirs)
+        if self.suite is not None:
+            progress = not args.no_progress and sys.stderr.isatty()
+            paths = ensure_suite(self.suite, self.base, args.cache_dir, source=args.suite, progress=progress)
+            seqs += [str(p) for p in paths]
+            names += [s.name for s in self.suite.sequences]
+        auto = unique_names(seqs)
+        names = [n if n is not None else a for n, a in zip(names, auto)]
+        if len(set(names)) != len(names):
+            raise JaxlocError("SEQ_DIR", f"sequence names are not unique: {names}")
+        return seqs, names
+
+
+def gather(args) -> _Inputs:
+    """The sequences, configs, thresholds and overrides the command line and suite name."""
+    from jaxloc.evaluate import load_suite, resolve_path
+
     configs, thresholds, overrides = args.configs, args.thresholds, list(args.set)
+    suite = base = None
     if args.suite:
         suite, base = load_suite(args.suite)
         only = getattr(args, "sequences", None)
@@ -67,25 +104,25 @@ def gather(args) -> tuple[list[str], list[str], list[str], list[float] | None, l
             if unknown:
                 raise JaxlocError(args.suite, f"no sequence(s) {unknown} in the suite; it has {[s.name for s in suite.sequences]}")
             suite = dataclasses.replace(suite, sequences=tuple(s for s in suite.sequences if s.name in only))
-        paths = ensure_suite(suite, base, args.cache_dir, source=args.suite, progress=not args.no_progress and sys.stderr.isatty())
-        seqs += [str(p) for p in paths]
-        names += [s.name for s in suite.sequences]
         if configs is None:
-            configs = [c if c.lower() in ("orb-vo", "orb_vo") else str(resolve_path(c, base)) for c in suite.configs]
+            configs = []
+            for c in suite.configs:
+                if c.lower() in ("orb-vo", "orb_vo"):
+                    configs.append(c)
+                    continue
+                p = resolve_path(c, base)
+                if not p.is_file():  # named in the suite, so the suite is the place to fix
+                    raise JaxlocError(args.suite, f"method config {c!r}: no such file in the working directory or in {base}")
+                configs.append(str(p))
         if thresholds is None and suite.thresholds:
             thresholds = list(suite.thresholds)
         overrides = list(suite.set) + overrides  # the command line wins
-    if not seqs:
+    if not args.seq_dirs and (suite is None or not suite.sequences):
         raise JaxlocError("SEQ_DIR", "no sequences given (SEQ_DIR... or --suite)")
     if not configs:
         raise JaxlocError("--configs", "no method configs given (--configs or a suite's configs)")
-    from jaxloc.evaluate import unique_names
-
-    auto = unique_names(seqs)
-    names = [n if n is not None else a for n, a in zip(names, auto)]
-    if len(set(names)) != len(names):
-        raise JaxlocError("SEQ_DIR", f"sequence names are not unique: {names}")
-    return seqs, names, configs, thresholds, overrides
+    return _Inputs(tuple(args.seq_dirs), tuple(configs), None if thresholds is None else tuple(thresholds),
+                   tuple(overrides), suite, base)  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,8 +133,9 @@ def run(args: argparse.Namespace) -> int:
         raise JaxlocError("--max-frames", f"must be at least 3, got {args.max_frames}")
     # before a suite is rendered or anything run
     check_output_dir(args.out, reuse=args.resume or args.overwrite, flags="--resume or --overwrite")
-    seqs, names, configs, thresholds, overrides = gather(args)
-    methods = load_methods(configs, thresholds, overrides)
+    inputs = gather(args)
+    methods = load_methods(list(inputs.configs), inputs.thresholds, list(inputs.overrides))
+    seqs, names = inputs.sequences(args)  # renders a suite's missing drives, after the methods are checked
     out = pathlib.Path(args.out)
     opts = {"max_frames": args.max_frames} if args.max_frames else {}
     from jaxloc.evaluate import SENSOR_NOISE_DN
