@@ -222,6 +222,41 @@ def test_routed_suite_medians_come_from_the_committed_runs():
             assert line in text, (doc, line)
 
 
+SUITE_REPEAT_CSVS = ("synthetic_rain_real_ms_repeat0.csv", "synthetic_rain_real_ms_repeat1.csv")
+
+
+def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed_runs():
+    """Tables I and II of the benchmark suite with the shipped weights (docs/results.md)
+    are table_one and table_two of the committed repeats: every (drive, method,
+    threshold) run once per repeat, the MDS runs those of the routed suite (MDS reads no
+    route), and the README's figures the table's cells."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = [r for name in SUITE_REPEAT_CSVS for r in read_results_csv(root / "docs" / "results" / name)]
+    for r in rows:
+        r["repeat"] = r.get("repeat") or 0  # a --repeats 1 evaluation writes no index: repeat 0
+    keys = [(r["sequence"], r["method"], r["threshold"], r["repeat"]) for r in rows]
+    assert len(keys) == len(set(keys)) == len(SUITE_REPEAT_CSVS) * 5 * 11
+    assert {r["repeat"] for r in rows} == set(range(len(SUITE_REPEAT_CSVS)))
+    routed = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
+    mds = {(r["sequence"], r["repeat"]): r for r in rows if r["method"] == "MDS" and r["threshold"] == 2.4}
+    there = {(r["sequence"], r["repeat"]): r for r in routed if r["method"] == "MDS"}
+    assert len(mds) == 5 * len(SUITE_REPEAT_CSVS)
+    for key, r in mds.items():  # the same runs on another machine: its float rounding moves the ATE, not the keyframes
+        assert r["keyframes"] == there[key]["keyframes"], key
+        assert abs(r["ate_m"] - there[key]["ate_m"]) < 0.14 * there[key]["ate_m"], key  # docs/results.md: up to 13 %
+    text = (root / "docs" / "results.md").read_text()
+    assert f"the median of repeats 0 and {len(SUITE_REPEAT_CSVS) - 1}" in text
+    for line in table_one(rows).splitlines() + table_two(rows).splitlines():
+        assert line in text, line
+    readme = (root / "README.md").read_text()
+    for figure in ("14.4 [8.9–19.8] m", "7.4 [5.2–9.6] m", "2.46 [2.21–2.71]", "2.67 [2.60–2.75]", "5.99 against 1.85 m"):
+        assert figure in readme, figure
+
+
 def test_first_repeat_plans_the_full_evaluations_later_repeats_and_merges(scene, tmp_path, capsys):
     """`first_repeat` J plans repeats J..K-1 with the perturbations and row indices of the
     full K-run plan; eval/merge_results.py joins such rows with the earlier repeats'
