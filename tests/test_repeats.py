@@ -250,6 +250,9 @@ def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed
         assert abs(r["ate_m"] - there[key]["ate_m"]) < 0.14 * there[key]["ate_m"], key  # docs/results.md: up to 13 %
     text = (root / "docs" / "results.md").read_text()
     assert f"the median of repeats 0 and {len(SUITE_REPEAT_CSVS) - 1}" in text
+    partial = read_results_csv(root / "docs" / "results" / "synthetic_rain_real_ms_repeat2_partial.csv")
+    assert {(r["sequence"], r["repeat"]) for r in partial} == {("rain", 2), ("night_rain", 2)} and len(partial) == 22
+    assert "Repeat 2 of the rain and night-rain drives" in text
     for line in table_one(rows).splitlines() + table_two(rows).splitlines():
         assert line in text, line
     readme = (root / "README.md").read_text()
