@@ -251,8 +251,9 @@ def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed
     text = (root / "docs" / "results.md").read_text()
     assert f"the median of repeats 0 and {len(SUITE_REPEAT_CSVS) - 1}" in text
     partial = read_results_csv(root / "docs" / "results" / "synthetic_rain_real_ms_repeat2_partial.csv")
-    assert {(r["sequence"], r["repeat"]) for r in partial} == {("rain", 2), ("night_rain", 2)} and len(partial) == 22
-    assert "Repeat 2 of the rain and night-rain drives" in text
+    drives = {"rain", "night_rain", "clear", "rain_alt_route"}
+    assert {(r["sequence"], r["repeat"]) for r in partial} == {(d, 2) for d in drives} and len(partial) == 11 * len(drives)
+    assert "Repeat 2 of every drive but heavy rain with traffic" in text
     for line in table_one(rows).splitlines() + table_two(rows).splitlines():
         assert line in text, line
     readme = (root / "README.md").read_text()
