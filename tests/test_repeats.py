@@ -231,15 +231,19 @@ def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed
     threshold) run once per repeat, the MDS runs those of the routed suite (MDS reads no
     route), and the README's figures the table's cells."""
     import pathlib
+    import sys
 
     from jaxloc.evaluate import read_results_csv
 
     root = pathlib.Path(__file__).resolve().parents[1]
-    rows = [r for name in SUITE_REPEAT_CSVS for r in read_results_csv(root / "docs" / "results" / name)]
+    sys.path.insert(0, str(root / "eval"))
+    import merge_results
+
+    # the docs' command: refuses a run twice and drives or methods with other repeats
+    rows = merge_results.merge([root / "docs" / "results" / name for name in SUITE_REPEAT_CSVS])
     for r in rows:
         r["repeat"] = r.get("repeat") or 0  # a --repeats 1 evaluation writes no index: repeat 0
-    keys = [(r["sequence"], r["method"], r["threshold"], r["repeat"]) for r in rows]
-    assert len(keys) == len(set(keys)) == len(SUITE_REPEAT_CSVS) * 5 * 11
+    assert len(rows) == len(SUITE_REPEAT_CSVS) * 5 * 11
     assert {r["repeat"] for r in rows} == set(range(len(SUITE_REPEAT_CSVS)))
     routed = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
     mds = {(r["sequence"], r["repeat"]): r for r in rows if r["method"] == "MDS" and r["threshold"] == 2.4}
