@@ -92,7 +92,7 @@ class _Inputs:
 
 def gather(args) -> _Inputs:
     """The sequences, configs, thresholds and overrides the command line and suite name."""
-    from jaxloc.evaluate import load_suite, resolve_path
+    from jaxloc.evaluate import ORB_VO, load_suite, resolve_path
 
     configs, thresholds, overrides = args.configs, args.thresholds, list(args.set)
     suite = base = None
@@ -107,7 +107,7 @@ def gather(args) -> _Inputs:
         if configs is None:
             configs = []
             for c in suite.configs:
-                if c.lower() in ("orb-vo", "orb_vo"):
+                if c.lower() in (ORB_VO, "orb_vo"):  # the spellings load_methods takes
                     configs.append(c)
                     continue
                 p = resolve_path(c, base)
