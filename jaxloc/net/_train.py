@@ -62,6 +62,12 @@ class DataConfig:
       ORB-VO poses, left–right-checked SGBM depth, DIS static check); each bank pair and
       each BA window is drawn from it with probability `real_fraction`. Its last
       `bank_val_clips` // 4 clips are held out and validated as ``val_real_*``.
+    - `still_fraction`: share of the real bank's temporal pairs made instead from one
+      real frame and a camera motion drawn for it (:func:`jaxloc.synth.still_pair`: the
+      frame re-rendered over its SGBM depth, the induced flow an exact label, occlusions
+      and holes masked), real texture with labels that do not depend on ORB-VO's poses
+      or a static scene. `still_motion`: (largest forward travel in m, largest yaw in
+      degrees) of those motions (:func:`jaxloc.synth.sample_motion`).
     - `warm_fraction`: share of pairs whose iterations start from a perturbed ground
       truth instead of identity, as the VO's tracking and window edges start from
       predicted poses: the block-mean flow scaled by U(`warm_scale`) (over- and
@@ -97,8 +103,16 @@ class DataConfig:
     warm_scale: tuple[float, float] = (0.3, 1.9)
     real_bank: str = ""
     real_fraction: float = 0.0
+    still_fraction: float = 0.0
+    still_motion: tuple[float, float] = (3.0, 10.0)
 
     def __post_init__(self):
+        if not 0.0 <= self.still_fraction <= 1.0:
+            raise ValueError(f"data.still_fraction must be in [0, 1], got {self.still_fraction}")
+        if self.still_fraction > 0 and self.real_fraction <= 0:
+            raise ValueError("data.still_fraction > 0 needs data.real_fraction > 0 (still pairs are made from the real bank's frames)")
+        if len(self.still_motion) != 2 or min(self.still_motion) < 0:
+            raise ValueError(f"data.still_motion must be (forward m, yaw deg), both >= 0, got {self.still_motion}")
         if not 0.0 <= self.real_fraction <= 1.0:
             raise ValueError(f"data.real_fraction must be in [0, 1], got {self.real_fraction}")
         if self.real_fraction > 0 and not self.real_bank:
@@ -223,10 +237,13 @@ def _bank_pairs(d: DataConfig, n: int, rng: np.random.Generator, split: str = "t
     w = np.asarray(d.preset_weights, float)
     out = []
     for _ in range(n):
-        bank = _bank(d, split, real=_pick_real(d, rng))
+        real = _pick_real(d, rng)
+        bank = _bank(d, split, real=real)
         preset = d.presets[int(rng.choice(len(d.presets), p=w / w.sum()))]
         kind = "stereo" if rng.uniform() < d.stereo_fraction else "motion"
-        out.append(bank.pair(rng, kind, preset, d.bank_max_gap))
+        if real and kind == "motion" and d.still_fraction > 0 and rng.uniform() < d.still_fraction:
+            kind = "still"
+        out.append(bank.pair(rng, kind, preset, d.bank_max_gap, d.still_motion))
     return out
 
 

@@ -18,8 +18,9 @@ from jaxloc.synth._render import (
     StereoFrames as StereoFrames,
     render_stereo as render_stereo,
 )
-from jaxloc.synth._bank import BankPair as BankPair, BankWindow as BankWindow, ClipBank as ClipBank, render_bank as render_bank, write_clip as write_clip
+from jaxloc.synth._bank import BANK_KINDS as BANK_KINDS, BankPair as BankPair, BankWindow as BankWindow, ClipBank as ClipBank, render_bank as render_bank, write_clip as write_clip
 from jaxloc.synth._sampler import Clip as Clip, ClipSampler as ClipSampler, SamplerConfig as SamplerConfig, gt_flow as gt_flow
+from jaxloc.synth._still import StillPair as StillPair, sample_motion as sample_motion, still_pair as still_pair
 from jaxloc.synth._traffic import MAX_VEHICLES as MAX_VEHICLES, Traffic as Traffic, plan_traffic as plan_traffic
 from jaxloc.synth._route import (
     lonlat_to_map as lonlat_to_map,

@@ -29,7 +29,9 @@ from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_bytes
 from jaxloc.synth._sampler import Clip, ClipSampler, SamplerConfig, gt_flow
 
-__all__ = ["render_bank", "write_clip", "ClipBank", "BankPair", "BankWindow"]
+__all__ = ["render_bank", "write_clip", "ClipBank", "BankPair", "BankWindow", "BANK_KINDS"]
+
+BANK_KINDS = ("stereo", "motion", "still")
 
 _KEYS = ("images", "T_world_cam", "invdepth", "valid", "intrinsics", "baseline", "dynamic_id", "T_world_obj", "times", "frame_index", "facing")
 
@@ -166,30 +168,40 @@ class ClipBank:
 
     def _draw(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """A clip drawn at random, cropped to `size` where it is larger."""
+        d, crop = self._pick(rng)
+        return d if crop is None else _crop(d, *crop)
+
+    def _pick(self, rng: np.random.Generator) -> tuple[dict[str, np.ndarray], tuple[int, int, int, int] | None]:
+        """A clip drawn at random and the crop (y0, x0, h, w) of `size` drawn in it (None:
+        no crop)."""
         d = self.clip(int(rng.integers(len(self))))
         H, W = d["images"].shape[-2:]
         if self.size is None or self.size == (H, W):
-            return d
+            return d, None
         h, w = self.size
         if h > H or w > W:
             raise JaxlocError(self.root, f"clips are {H}x{W}, smaller than the {h}x{w} drawn from them")
         y0, x0 = int(rng.integers(H - h + 1)), int(rng.integers(W - w + 1))
-        out = dict(d)
-        for key in ("images", "invdepth", "valid", "dynamic_id"):
-            out[key] = d[key][..., y0 : y0 + h, x0 : x0 + w]
-        k = np.asarray(d["intrinsics"], np.float32).copy()
-        k[2] -= x0
-        k[3] -= y0
-        out["intrinsics"] = k
-        return out
+        return d, (y0, x0, h, w)
 
-    def pair(self, rng: np.random.Generator, kind: str, preset: str, max_gap_frames: int = 8) -> BankPair:
-        """Draw one pair of `kind` ("stereo" or "motion") in weather `preset`.
+    def pair(
+        self, rng: np.random.Generator, kind: str, preset: str, max_gap_frames: int = 8, still_motion: tuple[float, float] = (3.0, 10.0)
+    ) -> BankPair:
+        """Draw one pair of `kind` ("stereo", "motion" or "still") in weather `preset`.
 
         Temporal pairs span up to `max_gap_frames` camera frames, either direction.
         Stereo pairs are left → right with flow ``(-f b ρ, 0)`` (valid: a surface whose
         match lies inside the right image; occlusion in the right view is not modelled).
+        "still" pairs are one left image and its rendering from a camera moved by
+        :func:`jaxloc.synth.sample_motion` (`still_motion`: the largest forward travel in m
+        and yaw in degrees), with the flow its depth induces as the exact label
+        (:func:`jaxloc.synth.still_pair`), made at the clip's size and then cropped, so
+        a turn brings in real texture from outside the crop.
         """
+        if kind not in BANK_KINDS:
+            raise ValueError(f"kind must be one of {BANK_KINDS}, got {kind!r}")
+        if kind == "still":
+            return _still(self, rng, preset, still_motion)
         d = self._draw(rng)
         n = d["images"].shape[0]
         fx = float(d["intrinsics"][0])
@@ -263,6 +275,57 @@ def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: s
         d["invdepth"][frames].astype(np.float32), d["valid"][frames], d["dynamic_id"][frames] < 0,  # -1 = static scene, else a vehicle id
         np.asarray(d["intrinsics"], np.float32), np.float32(d["baseline"]), left_clear, right_clear,
     )  # fmt: skip
+
+
+def _crop(d: dict[str, np.ndarray], y0: int, x0: int, h: int, w: int) -> dict[str, np.ndarray]:
+    """Clip `d` cropped to rows y0..y0+h, columns x0..x0+w (principal point moved)."""
+    out = dict(d)
+    for key in ("images", "invdepth", "valid", "dynamic_id"):
+        out[key] = d[key][..., y0 : y0 + h, x0 : x0 + w]
+    k = np.asarray(d["intrinsics"], np.float32).copy()
+    k[2] -= x0
+    k[3] -= y0
+    out["intrinsics"] = k
+    return out
+
+
+# A still pair's two frames differ in exposure as a real camera's do between frames:
+# gain and gamma each exp(N(0, 0.08)), the procedural pairs' figures.
+_EXPOSURE_SIGMA = 0.08
+
+
+def _still(bank: "ClipBank", rng: np.random.Generator, preset: str, still_motion: tuple[float, float]) -> BankPair:
+    from jaxloc.synth._still import sample_motion, still_pair
+
+    d, crop = bank._pick(rng)
+    i = int(rng.integers(d["images"].shape[0]))
+    T_2_1 = sample_motion(rng, *still_motion)
+    image1 = d["images"][i, 0].astype(np.float32)
+    sp = still_pair(image1, d["invdepth"][i], d["valid"][i], d["intrinsics"], T_2_1)
+    image2 = np.clip(np.exp(rng.normal(0, _EXPOSURE_SIGMA)) * sp.image2, 0, 1) ** np.exp(rng.normal(0, _EXPOSURE_SIGMA))
+    flow, valid = sp.flow, sp.valid
+    depth1 = np.where(d["valid"][i], 1.0 / np.maximum(d["invdepth"][i], 1e-6), 0.0).astype(np.float32)
+    depth2 = sp.depth2
+    if crop is not None:
+        y0, x0, h, w = crop
+        H, W = image1.shape
+        ys, xs = np.mgrid[0:H, 0:W]
+        tx, ty = np.rint(xs + flow[..., 0]), np.rint(ys + flow[..., 1])
+        valid = valid & (tx >= x0) & (tx < x0 + w) & (ty >= y0) & (ty < y0 + h)  # lands inside the crop
+        sl = (slice(y0, y0 + h), slice(x0, x0 + w))
+        image1, image2, flow, valid, depth1, depth2 = image1[sl], image2[sl], flow[sl], valid[sl], depth1[sl], depth2[sl]
+    left = np.stack([image1, image2]).astype(np.float32)
+    if preset != "clear":
+        from jaxloc.synth._weather import apply_weather, preset_config
+
+        fi = int(d["frame_index"][i])
+        t = float(d["times"][i])
+        left, _ = apply_weather(
+            preset_config(preset), int(rng.integers(2**31)), np.array([fi, fi + 1]), np.array([t, t + 0.1]),
+            jnp.asarray(left), jnp.asarray(left), np.full(2, d["facing"][i]), jnp.asarray(np.stack([depth1, depth2])),
+        )  # fmt: skip
+        left = np.asarray(left, np.float32)
+    return BankPair(left[0], left[1], np.ascontiguousarray(flow, np.float32), np.ascontiguousarray(valid))
 
 
 def _pinhole(k: np.ndarray):
