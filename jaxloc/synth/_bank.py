@@ -292,6 +292,7 @@ def _crop(d: dict[str, np.ndarray], y0: int, x0: int, h: int, w: int) -> dict[st
 # A still pair's two frames differ in exposure as a real camera's do between frames:
 # gain and gamma each exp(N(0, 0.08)), the procedural pairs' figures.
 _EXPOSURE_SIGMA = 0.08
+_CROP_TRIES = 4
 
 
 def _still(bank: "ClipBank", rng: np.random.Generator, preset: str, still_motion: tuple[float, float]) -> BankPair:
@@ -307,8 +308,17 @@ def _still(bank: "ClipBank", rng: np.random.Generator, preset: str, still_motion
     depth1 = np.where(d["valid"][i], 1.0 / np.maximum(d["invdepth"][i], 1e-6), 0.0).astype(np.float32)
     depth2 = sp.depth2
     if crop is not None:
+        # Of `_CROP_TRIES` crops (the drawn one first), the one with the fewest holes: a turn
+        # or a reversing camera sees beyond the source frame, and inpainting does not
+        # make texture there.
         y0, x0, h, w = crop
         H, W = image1.shape
+        for _ in range(_CROP_TRIES - 1):
+            if not sp.holes[y0 : y0 + h, x0 : x0 + w].any():
+                break
+            y1, x1 = int(rng.integers(H - h + 1)), int(rng.integers(W - w + 1))
+            if sp.holes[y1 : y1 + h, x1 : x1 + w].sum() < sp.holes[y0 : y0 + h, x0 : x0 + w].sum():
+                y0, x0 = y1, x1
         ys, xs = np.mgrid[0:H, 0:W]
         tx, ty = np.rint(xs + flow[..., 0]), np.rint(ys + flow[..., 1])
         valid = valid & (tx >= x0) & (tx < x0 + w) & (ty >= y0) & (ty < y0 + h)  # lands inside the crop

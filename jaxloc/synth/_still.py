@@ -119,8 +119,9 @@ def still_pair(
     holes = ~covered | (z1 <= 0) | (u1 < -0.5) | (u1 > W - 0.5) | (v1 < -0.5) | (v1 > H - 0.5)
     img = np.asarray(image, np.float32)
     image2 = cv2.remap(img, u1.astype(np.float32), v1.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    if holes.any():
-        image2 = cv2.inpaint(np.where(holes, 0.0, image2).astype(np.float32), holes.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+    if holes.any():  # on 8 bits: OpenCV's Telea on float32 images leaves stripes in large holes
+        filled = cv2.inpaint(np.round(np.clip(image2, 0, 1) * 255).astype(np.uint8), holes.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+        image2 = np.where(holes, filled.astype(np.float32) / 255.0, image2)
 
     # 4. Labels on the source pixels.
     pv, pu = np.mgrid[0:H, 0:W].astype(np.float64)
