@@ -42,20 +42,32 @@ def _steps(p: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.linalg.norm(np.diff(p, axis=0), axis=1)])
 
 
+def _run(run: pathlib.Path, times: np.ndarray) -> tuple[np.ndarray, int]:
+    """A run's estimated positions and the sequence frame its first row is: a repeat k of
+    ``jaxloc eval --repeats`` starts k frames late, and its frames.csv counts from 0 there."""
+    est = read_tum(run / "trajectory.tum")
+    off = int(np.argmin(np.abs(np.asarray(times) - est.timestamps[0])))
+    if abs(float(times[off]) - est.timestamps[0]) > 1e-4 or off + len(est.positions) > len(times):
+        raise JaxlocError(run / "trajectory.tum", "its timestamps are not a run of the sequence's frames")
+    return est.positions, off
+
+
 def _show(out: str, rows: list[dict], seq: str, method: str, span: str) -> int:
     path = next((r["sequence_path"] for r in rows if r["sequence"] == seq), None)
     run = pathlib.Path(out) / "runs" / seq / method
     if path is None or not (run / "frames.csv").is_file():
         raise JaxlocError(run, f"no such run in {out}/results.csv")
     a, b = (int(v) for v in span.split(":"))
-    d_gt = _steps(open_sequence(path).poses[:, :3, 3])
-    d_est = _steps(read_tum(run / "trajectory.tum").positions)
+    seq_ = open_sequence(path)
+    est, off = _run(run, seq_.times)
+    d_gt = _steps(seq_.poses[off : off + len(est), :3, 3])
+    d_est = _steps(est)
     with open(run / "frames.csv", newline="") as f:
         frames = list(csv.DictReader(f))
-    print("frame keyframe grp step_est_m step_gt_m confidence")
-    for x in frames[a:b]:
+    print("frame keyframe grp step_est_m step_gt_m confidence  (frame: the sequence's)")
+    for x in frames[max(a - off, 0) : max(b - off, 0)]:
         i = int(x["frame"])
-        print(f"{i} {x['is_keyframe']} {x['used_grp']} {d_est[i]:.2f} {d_gt[i]:.2f} {float(x['confidence']):.2f}")
+        print(f"{i + off} {x['is_keyframe']} {x['used_grp']} {d_est[i]:.2f} {d_gt[i]:.2f} {float(x['confidence']):.2f}")
     return 0
 
 
@@ -65,33 +77,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("out", help="a jaxloc eval output folder (results.csv, runs/)")
     ap.add_argument("--baseline", type=float, default=8.0, help="curvature baseline (m)")
     ap.add_argument("--jump", type=float, default=1.0, help="a step this much (m) above the ground truth's is a jump")
-    ap.add_argument("--show", nargs=3, metavar=("SEQ", "METHOD", "A:B"), help="one run's frames A..B-1 (METHOD as in run folders, e.g. MDS+GRP_t2.4)")
+    ap.add_argument("--show", nargs=3, metavar=("SEQ", "METHOD", "A:B"), help="one run's frames A..B-1 of the sequence (METHOD as in run folders, e.g. MDS+GRP_t2.4 or MDS+GRP_t2.4_r1)")
     args = ap.parse_args(argv)
     rows = read_results_csv(pathlib.Path(args.out) / "results.csv")
     if args.show:
         return _show(args.out, rows, *args.show)
     for seq in dict.fromkeys(r["sequence"] for r in rows):
         mine = [r for r in rows if r["sequence"] == seq]
-        gt = open_sequence(mine[0]["sequence_path"]).poses[:, :3, 3]
+        seq_ = open_sequence(mine[0]["sequence_path"])
+        gt = seq_.poses[:, :3, 3]
         kappa = gt_curvature(gt[:, [0, 2]], args.baseline)
         print(f"{seq}: GT max curvature over {args.baseline:g} m {kappa.max():.3f} 1/m, {(kappa > 0.05).sum()} frames above 0.05")
-        mds = {str(r["threshold"]): r for r in mine if r["method"] == "MDS"}
+        mds = {(str(r["threshold"]), str(r.get("repeat", 0))): r for r in mine if r["method"] == "MDS"}
         for r in mine:
             frames = pathlib.Path(r["run_dir"]) / "frames.csv"
             if not frames.is_file():
                 continue
+            est, off = _run(pathlib.Path(r["run_dir"]), seq_.times)
             with open(frames, newline="") as f:
-                used = [int(x["frame"]) for x in csv.DictReader(f) if int(x["used_grp"])]
+                used = [int(x["frame"]) + off for x in csv.DictReader(f) if int(x["used_grp"])]
             if not used:
                 continue
-            est = read_tum(pathlib.Path(r["run_dir"]) / "trajectory.tum").positions
-            jumps = np.nonzero(_steps(est) > _steps(gt) + args.jump)[0]
-            line = f"  {r['method']} {r['threshold'] or ''}: ATE {float(r['ate_m']):.2f} m, GRP at {len(used)} keyframes (first {used[0]})"
+            jumps = np.nonzero(_steps(est) > _steps(gt[off : off + len(est)]) + args.jump)[0] + off
+            rep = f" r{r['repeat']}" if str(r.get("repeat", "0")) not in ("", "0") else ""
+            line = f"  {r['method']} {r['threshold'] or ''}{rep}: ATE {float(r['ate_m']):.2f} m, GRP at {len(used)} keyframes (first {used[0]})"
             line += f", first jump at frame {jumps[0]}" if len(jumps) else ", no jump"
-            ref = mds.get(str(r["threshold"]))
+            ref = mds.get((str(r["threshold"]), str(r.get("repeat", 0))))
             if ref is not None and r["method"] == "MDS+GRP":
-                base = read_tum(pathlib.Path(ref["run_dir"]) / "trajectory.tum").positions
-                apart = np.nonzero(np.linalg.norm(est - base, axis=1) > 1e-3)[0]
+                base, _ = _run(pathlib.Path(ref["run_dir"]), seq_.times)
+                apart = np.nonzero(np.linalg.norm(est - base, axis=1) > 1e-3)[0] + off
                 line += f", leaves MDS at frame {apart[0]}" if len(apart) else ", same as MDS"
             print(line)
     return 0

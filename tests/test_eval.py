@@ -336,7 +336,18 @@ def test_repeats_rows_folders_and_medians(scene, evaluated, tmp_path, capsys):
     assert "median over 3 repeats" in md
     fmt = lambda v: f"{v:.3f}" if v < 1 else f"{v:.2f}"  # noqa: E731
     assert f"| {fmt(np.median(ates))} [{fmt(min(ates))}–{fmt(max(ates))}] |" in md
+    # eval/diagnose_grp.py reads repeats too: repeat 2 starts at the sequence's frame 2
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("diagnose_grp", ROOT / "eval/diagnose_grp.py")
+    diag = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(diag)
     capsys.readouterr()
+    assert diag.main([str(out)]) == 0
+    capsys.readouterr()
+    assert diag.main([str(out), "--show", rows[0]["sequence"], "MDS_r2", "0:5"]) == 0
+    shown = capsys.readouterr().out.splitlines()[1:]
+    assert [line.split()[0] for line in shown] == ["2", "3", "4"]
     assert main([*args, "--resume"]) == 0  # all three kept
     assert "resuming: 3 finished run(s)" in capsys.readouterr().err
     assert main(["eval", str(scene), "--configs", MDS, "--repeats", "0", "--out", str(tmp_path / "z"), *overrides()]) == 2
