@@ -160,6 +160,11 @@ def test_train_config_errors(tmp_path, capsys):
     cfg.write_text("data: {height: 100}\n")
     assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
     assert "divisible by 8" in capsys.readouterr().err
+    # every --set applies, repeated or several after one (a later --set does not drop an earlier one)
+    cfg.write_text("steps: 1\n")
+    for sets in (["--set", "data.height=100", "--set", "steps=2"], ["--set", "steps=2", "data.height=100"]):
+        assert main(["train", "--config", str(cfg), "--out", str(tmp_path / "r"), *sets]) == 2
+        assert "divisible by 8" in capsys.readouterr().err
 
 
 def test_shipped_weights_load_with_metadata():

@@ -18,7 +18,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.eqx")
     p.add_argument("--init-from", default=None, help="start from these weights (.eqx) instead of random init")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (after a checkpoint) after this long")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides, e.g. steps=100 data.batch=4")
+    p.add_argument("--set", action="extend", nargs="+", default=[], metavar="KEY=VALUE", help="config overrides, e.g. --set steps=100 data.batch=4 (repeatable: every --set applies)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
