@@ -175,6 +175,16 @@ def test_bank_still_pairs_are_cropped_after_the_warp_and_their_labels_match_the_
             assert np.corrcoef(warped[keep], p.image1[keep])[0, 1] > 0.97
     with pytest.raises(ValueError, match="kind must be one of"):
         bank.pair(np.random.default_rng(0), "mono", "clear")
+    # a clip with no measured depth at all (a black night frame) is a one-line error, not a traceback
+    from jaxloc.errors import JaxlocError
+
+    with np.load(bank.files[0]) as z:
+        d = dict(z)
+    d["valid"] = np.zeros_like(d["valid"])
+    d["images"] = d["images"] / 255.0  # stored as 8 bit, written from [0, 1]
+    write_clip(tmp_path / "blind", 0, **{k: v for k, v in d.items()})
+    with pytest.raises(JaxlocError, match="no frame with a measured depth"):
+        ClipBank(tmp_path / "blind", size=(H, W)).pair(np.random.default_rng(0), "still", "clear")
 
 
 def test_batches_draw_still_pairs_only_from_the_real_bank_and_only_when_asked(tmp_path):

@@ -299,7 +299,10 @@ def _still(bank: "ClipBank", rng: np.random.Generator, preset: str, still_motion
     from jaxloc.synth._still import sample_motion, still_pair
 
     d, crop = bank._pick(rng)
-    i = int(rng.integers(d["images"].shape[0]))
+    with_depth = np.nonzero(d["valid"].reshape(d["valid"].shape[0], -1).any(1))[0]
+    if not len(with_depth):
+        raise JaxlocError(bank.root, "a clip has no frame with a measured depth to make a still pair from")
+    i = int(with_depth[rng.integers(len(with_depth))])
     T_2_1 = sample_motion(rng, *still_motion)
     image1 = d["images"][i, 0].astype(np.float32)
     sp = still_pair(image1, d["invdepth"][i], d["valid"][i], d["intrinsics"], T_2_1)
