@@ -167,7 +167,9 @@ def test_route_prior_tables_come_from_the_committed_runs():
 
 
 def test_paper_setup_suite_table_comes_from_the_committed_runs():
-    """The paper-setup Table I (README and docs/results.md) is table_one of the committed rows."""
+    """The paper-setup Table I (docs/results.md) is table_one of the committed rows; being
+    single runs, it is not among the README's tables (medians of 5 only), whose summary
+    quotes only its rain averages' range."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -175,10 +177,14 @@ def test_paper_setup_suite_table_comes_from_the_committed_runs():
     root = pathlib.Path(__file__).resolve().parents[1]
     rows = read_results_csv(root / "docs" / "results" / "synthetic_paper_init.csv")
     assert len(rows) == 20 and len({r["sequence"] for r in rows}) == 5
-    for doc in ("README.md", "docs/results.md"):
-        text = (root / doc).read_text()
-        for line in table_one(rows).splitlines():
-            assert line in text, (doc, line)
+    text = (root / "docs" / "results.md").read_text()
+    lines = table_one(rows).splitlines()
+    for line in lines:
+        assert line in text, line
+    readme = (root / "README.md").read_text()
+    assert not any(line in readme for line in lines if line.startswith("| MDS"))  # no row of it
+    rain_avg = sorted(float(line.split(" | ")[-2]) for line in lines if line.startswith("| MDS"))
+    assert f"rain averages {rain_avg[0]:.0f}–{rain_avg[-1]:.0f} m" in readme
 
 
 def test_routed_suite_table_comes_from_the_committed_runs():
