@@ -228,7 +228,8 @@ def test_routed_suite_medians_come_from_the_committed_runs():
             assert line in text, (doc, line)
 
 
-SUITE_REPEAT_CSVS = ("synthetic_rain_real_ms_repeat0.csv", "synthetic_rain_real_ms_repeat1.csv")
+README_SUITE_FIGURES = ("15.7 [8.9–35.8] m", "5.18 [4.12–9.58] m", "2.65 [2.21–2.71]", "2.75 [2.33–3.08] m", "2.9× MDS's (5.59 against 1.90 m)")
+SUITE_REPEAT_CSVS = tuple(f"synthetic_rain_real_ms_repeat{k}.csv" for k in range(5))
 
 
 def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed_runs():
@@ -255,19 +256,19 @@ def test_benchmark_suite_tables_with_the_shipped_weights_come_from_the_committed
     mds = {(r["sequence"], r["repeat"]): r for r in rows if r["method"] == "MDS" and r["threshold"] == 2.4}
     there = {(r["sequence"], r["repeat"]): r for r in routed if r["method"] == "MDS"}
     assert len(mds) == 5 * len(SUITE_REPEAT_CSVS)
-    for key, r in mds.items():  # the same runs on another machine: its float rounding moves the ATE, not the keyframes
-        assert r["keyframes"] == there[key]["keyframes"], key
+    same_keyframes = 0
+    for key, r in mds.items():  # the same runs on other machines: float rounding moves the ATE, the keyframes hardly
+        assert abs(r["keyframes"] - there[key]["keyframes"]) <= 1, key
+        same_keyframes += r["keyframes"] == there[key]["keyframes"]
         assert abs(r["ate_m"] - there[key]["ate_m"]) < 0.14 * there[key]["ate_m"], key  # docs/results.md: up to 13 %
     text = (root / "docs" / "results.md").read_text()
-    assert f"the median of repeats 0 and {len(SUITE_REPEAT_CSVS) - 1}" in text
-    partial = read_results_csv(root / "docs" / "results" / "synthetic_rain_real_ms_repeat2_partial.csv")
-    drives = {"rain", "night_rain", "clear", "rain_alt_route"}
-    assert {(r["sequence"], r["repeat"]) for r in partial} == {(d, 2) for d in drives} and len(partial) == 11 * len(drives)
-    assert "Repeat 2 of every drive but heavy rain with traffic" in text
+    readme = (root / "README.md").read_text()
+    assert "the median of repeats 0–4" in text and "medians of 5" in readme
+    assert f"{same_keyframes} of the {len(mds)} pairs keep identical keyframe counts" in text
     for line in table_one(rows).splitlines() + table_two(rows).splitlines():
         assert line in text, line
-    readme = (root / "README.md").read_text()
-    for figure in ("14.4 [8.9–19.8] m", "7.4 [5.2–9.6] m", "2.46 [2.21–2.71]", "2.67 [2.60–2.75]", "5.99 against 1.85 m"):
+        assert line in readme, line
+    for figure in README_SUITE_FIGURES:
         assert figure in readme, figure
 
 
