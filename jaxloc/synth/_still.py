@@ -12,9 +12,11 @@ How the second image is made (all at the clip's stored size, before any crop):
 
 1. Depth holes (sky, occlusion shadows, textureless patches) are filled with the
    nearest measured depth so that every pixel can move; only measured pixels get labels.
-2. The target depth is a z-buffer: every source point, on a grid supersampled 2× per
+2. The target depth is a z-buffer: every source point, on a grid supersampled 4× per
    axis (so that forward motion's up to 4× magnification of the near road leaves no
-   cracks), is splatted to the 4 pixels around its projection; the nearest wins.
+   cracks), is splatted to the pixel nearest its projection; the nearest point wins.
+   Splatting to the 4 pixels around each projection instead would grow every
+   foreground edge by a pixel over what it hides.
 3. Each target pixel with a depth is back-projected, moved into the source camera and
    sampled there bilinearly (``cv2.remap``), so textures stay sharp.
 4. Disocclusions and pixels that come from outside the source view are holes, filled
@@ -35,9 +37,9 @@ import numpy as np
 
 __all__ = ["StillPair", "still_pair", "sample_motion"]
 
-# Splatting on a grid 2x finer per axis, to 4 neighbours each: a target pixel is reached
-# as long as the source is magnified less than 4x, which forward motion of 3 m gives at
-# 4 m depth (the near road).
+# Splatting on a grid 4x finer per axis, to the nearest pixel: points 1/4 px apart
+# stay at most 1 px apart while the source is magnified up to 4x, which forward motion
+# of 3 m gives at 4 m depth (the near road), so no target pixel between them is missed.
 _SUPERSAMPLE = 4
 # Points nearer than this (m) in the target camera are behind it or about to be.
 _MIN_DEPTH = 0.3
