@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         gt = seq_.poses[:, :3, 3]
         kappa = gt_curvature(gt[:, [0, 2]], args.baseline)
         print(f"{seq}: GT max curvature over {args.baseline:g} m {kappa.max():.3f} 1/m, {(kappa > 0.05).sum()} frames above 0.05")
-        mds = {(str(r["threshold"]), str(r.get("repeat", 0))): r for r in mine if r["method"] == "MDS"}
+        repeat = lambda r: r.get("repeat") or 0  # noqa: E731 (a --repeats 1 evaluation writes no index)
+        mds = {(str(r["threshold"]), repeat(r)): r for r in mine if r["method"] == "MDS"}
         for r in mine:
             frames = pathlib.Path(r["run_dir"]) / "frames.csv"
             if not frames.is_file():
@@ -99,10 +100,10 @@ def main(argv: list[str] | None = None) -> int:
             if not used:
                 continue
             jumps = np.nonzero(_steps(est) > _steps(gt[off : off + len(est)]) + args.jump)[0] + off
-            rep = f" r{r['repeat']}" if str(r.get("repeat", "0")) not in ("", "0") else ""
+            rep = f" r{repeat(r)}" if repeat(r) else ""
             line = f"  {r['method']} {r['threshold'] or ''}{rep}: ATE {float(r['ate_m']):.2f} m, GRP at {len(used)} keyframes (first {used[0]})"
             line += f", first jump at frame {jumps[0]}" if len(jumps) else ", no jump"
-            ref = mds.get((str(r["threshold"]), str(r.get("repeat", 0))))
+            ref = mds.get((str(r["threshold"]), repeat(r)))
             if ref is not None and r["method"] == "MDS+GRP":
                 base, _ = _run(pathlib.Path(ref["run_dir"]), seq_.times)
                 apart = np.nonzero(np.linalg.norm(est - base, axis=1) > 1e-3)[0] + off

@@ -232,7 +232,7 @@ class ClipBank:
         if preset != "clear":
             from jaxloc.synth._weather import apply_weather, preset_config
 
-            depth = np.where(d["valid"][frames], 1.0 / np.maximum(d["invdepth"][frames], 1e-6), 0.0).astype(np.float32)
+            depth = _weather_depth(d, frames)
             left, right = apply_weather(
                 preset_config(preset), int(rng.integers(2**31)), d["frame_index"][frames], d["times"][frames],
                 jnp.asarray(left), jnp.asarray(right), d["facing"][frames], jnp.asarray(depth),
@@ -263,7 +263,7 @@ def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: s
     if preset != "clear":
         from jaxloc.synth._weather import apply_weather, preset_config
 
-        depth = np.where(d["valid"][frames], 1.0 / np.maximum(d["invdepth"][frames], 1e-6), 0.0).astype(np.float32)
+        depth = _weather_depth(d, frames)
         left, right = apply_weather(
             preset_config(preset), int(rng.integers(2**31)), d["frame_index"][frames], d["times"][frames],
             jnp.asarray(left), jnp.asarray(right), d["facing"][frames], jnp.asarray(depth),
@@ -275,6 +275,11 @@ def _window(bank: "ClipBank", rng: np.random.Generator, n_frames: int, preset: s
         d["invdepth"][frames].astype(np.float32), d["valid"][frames], d["dynamic_id"][frames] < 0,  # -1 = static scene, else a vehicle id
         np.asarray(d["intrinsics"], np.float32), np.float32(d["baseline"]), left_clear, right_clear,
     )  # fmt: skip
+
+
+def _weather_depth(d: dict[str, np.ndarray], frames) -> np.ndarray:
+    """Depth (m) of clip `d`'s `frames` for the weather's fog, 0 (sky) where unmeasured."""
+    return np.where(d["valid"][frames], 1.0 / np.maximum(d["invdepth"][frames], 1e-6), 0.0).astype(np.float32)
 
 
 def _crop(d: dict[str, np.ndarray], y0: int, x0: int, h: int, w: int) -> dict[str, np.ndarray]:
@@ -308,7 +313,7 @@ def _still(bank: "ClipBank", rng: np.random.Generator, preset: str, still_motion
     sp = still_pair(image1, d["invdepth"][i], d["valid"][i], d["intrinsics"], T_2_1)
     image2 = np.clip(np.exp(rng.normal(0, _EXPOSURE_SIGMA)) * sp.image2, 0, 1) ** np.exp(rng.normal(0, _EXPOSURE_SIGMA))
     flow, valid = sp.flow, sp.valid
-    depth1 = np.where(d["valid"][i], 1.0 / np.maximum(d["invdepth"][i], 1e-6), 0.0).astype(np.float32)
+    depth1 = _weather_depth(d, i)
     depth2 = sp.depth2
     if crop is not None:
         # Of `_CROP_TRIES` crops (the drawn one first), the one with the fewest holes: a turn

@@ -114,9 +114,9 @@ def still_pair(
     zbuf = zbuf.reshape(H, W)
 
     # 3. Sample the source where each covered target pixel comes from.
-    qv, qu = np.mgrid[0:H, 0:W].astype(np.float64)
+    pv, pu = np.mgrid[0:H, 0:W].astype(np.float64)  # pixel centres, of the target here and of the source in 4.
     covered = np.isfinite(zbuf)
-    X1 = (_backproject(K, qu, qv, np.where(covered, zbuf, 1.0)) - t) @ R  # R^T (x2 - t), row vectors
+    X1 = (_backproject(K, pu, pv, np.where(covered, zbuf, 1.0)) - t) @ R  # R^T (x2 - t), row vectors
     u1, v1, z1 = _project(K, X1)
     holes = ~covered | (z1 <= 0) | (u1 < -0.5) | (u1 > W - 0.5) | (v1 < -0.5) | (v1 > H - 0.5)
     img = np.asarray(image, np.float32)
@@ -126,7 +126,6 @@ def still_pair(
         image2 = np.where(holes, filled.astype(np.float32) / 255.0, image2)
 
     # 4. Labels on the source pixels.
-    pv, pu = np.mgrid[0:H, 0:W].astype(np.float64)
     Y2 = _backproject(K, pu, pv, 1.0 / inv.astype(np.float64)) @ R.T + t
     x2, y2, d2 = _project(K, Y2)
     flow = np.stack([x2 - pu, y2 - pv], -1).astype(np.float32)
