@@ -1,6 +1,7 @@
 # MDS+RP+H: the route prior (mds_rp.yaml) plus the keyframe heuristics
 # (confidence-scaled threshold, low-confidence mode, rest, 0.25 s max gap,
-# infeasible-turn replacement by the constant-velocity prediction).
+# infeasible-turn replacement by the constant-velocity prediction) and the rest hold
+# (where the images say the car stands still, the pose is held: no creep at stops).
 name: MDS+RP+H
 route_prior:
   enabled: true
@@ -10,3 +11,4 @@ heuristics:
   #   .venv/bin/python train/calibrate_heuristics.py  -> confidence_high = p10 of clear pairs, low = 0.4 x high
   confidence_low: 0.021
   confidence_high: 0.053
+  use_rest_hold: true

@@ -221,11 +221,39 @@ def test_routed_suite_medians_come_from_the_committed_runs():
     k = len({r["repeat"] for r in rows})
     assert len(rows) == 3 * 5 * k and len({r["sequence"] for r in rows}) == 5
     lines = table_one(rows).splitlines() + table_one(rows, best="MDS+RP+H").splitlines()[-1:]
+    text = (root / "docs" / "results.md").read_text()  # the table before the rest hold
+    assert f"medians of {k}" in text
+    for line in lines:
+        assert line in text, line
+
+
+def test_rest_hold_table_comes_from_the_committed_runs():
+    """The routed suite's Table I with the rest hold (README and docs/results.md): MDS and
+    MDS+CGRP+H from the routed suite's repeats, MDS+RP+H (with the hold) and MDS+hold
+    from their own five repeats, both improvement rows; and the configs that made them
+    are the shipped files."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+    from jaxloc.slam import load_method_config
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    new = read_results_csv(root / "docs" / "results" / "synthetic_routed_rest_hold_repeats5.csv")
+    assert len(new) == 2 * 5 * 5 and {r["repeat"] for r in new} == set(range(5))
+    assert {(r["method"], r["config"]) for r in new} == {("MDS+RP+H", "configs/mds_rp_h.yaml"), ("MDS+hold", "configs/mds_hold.yaml")}
+    assert load_method_config(root / "configs" / "mds_rp_h.yaml").heuristics.use_rest_hold
+    assert load_method_config(root / "configs" / "mds_hold.yaml").heuristics.use_rest_hold
+    old = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
+    rows = [r for r in old if r["method"] in ("MDS", "MDS+CGRP+H")] + new
+    lines = table_one(rows, best="MDS+RP+H").splitlines() + table_one(rows, best="MDS+hold").splitlines()[-1:]
     for doc in ("README.md", "docs/results.md"):
         text = (root / doc).read_text()
-        assert f"medians of {k}" in text, doc
         for line in lines:
             assert line in text, (doc, line)
+    improvement = lines[-2]
+    assert "| 28.5 (beyond) | 28.2 (beyond) |" in improvement  # the figures the README quotes
+    readme = (root / "README.md").read_text()
+    assert "28.5 % lower (1.89 → 1.35 m)" in readme and "28.2 % lower (1.61 → 1.16 m)" in readme
 
 
 README_SUITE_FIGURES = ("15.7 [8.9–35.8] m", "5.18 [4.12–9.58] m", "2.65 [2.21–2.71]", "2.75 [2.33–3.08] m", "2.9× MDS's (5.59 against 1.90 m)")

@@ -8,7 +8,7 @@
 #   jaxloc eval --suite eval/suites/synthetic_rain_routed.yaml --out runs/synthetic_rain_routed
 name: synthetic_rain_routed
 description: synthetic_rain.yaml with routes from jaxloc route on the city's map.osm
-configs: [configs/mds.yaml, configs/mds_cgrp_h.yaml, configs/mds_rp_h.yaml]
+configs: [configs/mds.yaml, configs/mds_cgrp_h.yaml, configs/mds_rp_h.yaml, configs/mds_hold.yaml]
 thresholds: [2.4]
 set: []
 sequences:

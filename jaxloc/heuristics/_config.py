@@ -9,7 +9,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from jaxloc.config import build_params, param_field
+from jaxloc.config import build_params, param_field, static_field
 
 __all__ = ["HeuristicsConfig", "HeuristicsParams"]
 
@@ -19,8 +19,8 @@ class HeuristicsParams(eqx.Module):
 
     Switches (bool arrays): `enabled` (master; False = MDS: fixed threshold, no modes),
     `use_confidence_threshold` (b), `use_low_confidence_mode` (c), `use_rest` (d),
-    `use_max_gap` (e), `use_turn_check` (a). Numbers: see :class:`HeuristicsConfig`
-    (angles here in radians).
+    `use_max_gap` (e), `use_turn_check` (a), `use_rest_hold` (f). Numbers: see
+    :class:`HeuristicsConfig` (angles here in radians).
     """
 
     enabled: Bool[Array, ""]
@@ -40,11 +40,16 @@ class HeuristicsParams(eqx.Module):
     max_gap_s: Float[Array, ""]
     low_confidence_max_gap_s: Float[Array, ""]
     rest_max_gap_s: Float[Array, ""]
+    use_rest_hold: Bool[Array, ""]
+    rest_max_growth: Float[Array, ""]
+    rest_release_growth: Float[Array, ""]
+    rest_hold_max_speed: Float[Array, ""]
 
 
 @dataclasses.dataclass(frozen=True)
 class HeuristicsConfig:
-    """The ``heuristics:`` config section (every field is scanned: role ``"param"``).
+    """The ``heuristics:`` config section (every field but `rest_image_gap` is scanned:
+    role ``"param"``).
 
     - (a) `turn_angle_deg`: a new keyframe whose heading differs from the previous
       keyframe's by more than this (deg) is infeasible for a car: it is replaced by the
@@ -58,6 +63,25 @@ class HeuristicsConfig:
     - (d) at rest (speed below `rest_speed`, m/s) keyframing is minimised the same way
       (forced gap `rest_max_gap_s`; ``.inf`` disables it).
     - (e) a keyframe is forced when `max_gap_s` (s) have passed since the last.
+    - (f) `use_rest_hold` (off in the paper's methods): where the images say the car
+      stands still, the frame keeps the previous frame's pose and adds no keyframe, so
+      the constant-velocity prediction cannot feed a creeping estimate back into
+      tracking. The test reads the images, not the VO (whose creep is the problem):
+      the change from the frame `rest_image_gap` frames back against the change from
+      the previous one (the lower quartile of the absolute differences over the
+      strongest-gradient fifth of the pixels; a static field: the host computes it,
+      :func:`jaxloc.slam.image_growth`). A static scene under per-frame noise, rain
+      streaks or flicker changes as much over one frame as over many (ratio ~1); a
+      moving camera's change grows with the gap (for sub-pixel motion in proportion to
+      it). A hold starts when the ratio is at most `rest_max_growth` on both cameras
+      and the tracked speed is below `rest_hold_max_speed` (m/s), and lasts while the
+      ratio stays at most `rest_release_growth` (below `rest_max_growth`: only while
+      the start's conditions hold). Measured at 96×320, 8 frames back:
+      over the rendered drives' stops the ratio is at most 1.3 on 64–93 % of the
+      frames, and 1.2–1.55 where a vehicle beside the waiting car drives off; moving
+      at 1 m/s or more it is above 1.3 on every frame of the five drives; on real
+      KITTI video at 4–10 m/s a saturated change reads at most 1.6 on 10 % of the
+      frames — hence the speed gate on the start.
     """
 
     enabled: bool = param_field(True)
@@ -77,6 +101,11 @@ class HeuristicsConfig:
     max_gap_s: float = param_field(0.25)
     low_confidence_max_gap_s: float = param_field(1.0)
     rest_max_gap_s: float = param_field(1.0)
+    use_rest_hold: bool = param_field(False)
+    rest_max_growth: float = param_field(1.3)
+    rest_release_growth: float = param_field(1.6)
+    rest_hold_max_speed: float = param_field(2.0)
+    rest_image_gap: int = static_field(8)
 
     def __post_init__(self):
         if not self.confidence_low < self.confidence_high:
@@ -86,8 +115,11 @@ class HeuristicsConfig:
         for name in ("max_gap_s", "low_confidence_max_gap_s", "rest_max_gap_s", "fixed_threshold", "minimised_threshold"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.rest_speed < 0.0:
-            raise ValueError(f"rest_speed must be >= 0, got {self.rest_speed}")
+        for name in ("rest_speed", "rest_max_growth", "rest_release_growth", "rest_hold_max_speed"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.rest_image_gap >= 2:
+            raise ValueError(f"rest_image_gap must be >= 2 frames, got {self.rest_image_gap}")
 
     def to_params(self, dtype=jnp.float32) -> HeuristicsParams:
         """Every field as an array (the turn angle in radians)."""

@@ -19,7 +19,7 @@ __all__ = ["FRAME_COLUMNS", "frames_csv", "trajectory_metrics", "write_geojson"]
 FRAME_COLUMNS = (
     "frame", "t", "is_keyframe", "confidence", "flow", "threshold", "mode", "used_grp", "replaced",
     "culled", "forced", "bad_frame", "ba_ok", "ba_result", "n_buffer", "stalled", "prior_on", "on_route",
-    "route_lateral",
+    "route_lateral", "held",
 )  # fmt: skip
 
 

@@ -37,6 +37,7 @@ from jaxloc.slam._driver import (
     run_sequence as run_sequence,
     static_key as static_key,
 )
+from jaxloc.slam._rest import ImageHistory as ImageHistory, image_growth as image_growth
 from jaxloc.slam._run import (
     PARTIAL_NAME as PARTIAL_NAME,
     open_for_method as open_for_method,

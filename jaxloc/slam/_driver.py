@@ -27,6 +27,7 @@ from jaxloc.geometry import StereoRig
 from jaxloc.grp import Route, empty_route
 from jaxloc.slam._config import MethodConfig, MethodParams
 from jaxloc.slam._depth import sequence_invdepth
+from jaxloc.slam._rest import ImageHistory, image_growth
 from jaxloc.slam._source import ClassicalSource, CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
@@ -181,10 +182,12 @@ def last_frame(chunk) -> tuple[np.ndarray, np.ndarray] | None:
     return None if have.size == 0 else (chunk.left[have[-1]], chunk.right[have[-1]])
 
 
-def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=None) -> FrameData:
+def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=None, history: ImageHistory | None = None) -> FrameData:
     """A :class:`FrameChunk` of `seq` as the scan's stacked :class:`FrameData` (times
     relative to `t0`; ground truth for the oracle source read from depth_0/ and poses;
-    `prev`: the (left, right) frame before the chunk, for `diff_prev`, None at the start)."""
+    `prev`: the (left, right) frame before the chunk, for `diff_prev`, None at the start;
+    `history`: the frames before the chunk for `growth`, updated in place — None: no
+    `growth`, for configs without the rest hold, which never read it)."""
     n = len(chunk.times)
     gt_pose = np.zeros((n, 7), np.float32)
     gt_inv = np.zeros((n, h8, w8), np.float32)
@@ -203,6 +206,7 @@ def frame_data(chunk, t0: float, seq, cfg: MethodConfig, h8: int, w8: int, prev=
         gt_pose=jnp.asarray(gt_pose),
         gt_invdepth=jnp.asarray(gt_inv),
         diff_prev=jnp.asarray(frame_differences(np.asarray(chunk.left), np.asarray(chunk.right), prev)),
+        growth=None if history is None else jnp.asarray(image_growth(np.asarray(chunk.left), np.asarray(chunk.right), np.asarray(chunk.valid), history)),
     )
 
 
@@ -294,9 +298,13 @@ def run_batch(
     compile_s = [0.0] * b
     done = 0
     prev = None
+    # the rest hold's image test costs ~1.5 ms a frame at 96×320 on the host: only for a
+    # batch that reads it (configs of one batch share the frames)
+    hold = any(c.heuristics.enabled and c.heuristics.use_rest_hold for c in cfgs)
+    history = ImageHistory(cfg.heuristics.rest_image_gap) if hold else None
     per_frame = resolve_driver(cfg.driver) == "loop" and (on_chunk is not None or (progress is not None and b == 1))
     for chunk in seq.chunks(cfg.chunk):
-        frames = frame_data(chunk, t0, seq, cfg, h8, w8, prev)
+        frames = frame_data(chunk, t0, seq, cfg, h8, w8, prev, history)
         prev = last_frame(chunk)
         keep = np.asarray(chunk.valid)
         t = chunk.times[keep]

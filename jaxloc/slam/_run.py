@@ -224,6 +224,7 @@ def write_outputs(
         "failures": int((~o["ba_ok"]).sum()),
         "bad_frames": int(o["bad_frame"].sum()),
         "stalled_frames": int(o["stalled"].sum()),
+        "held_frames": int(o["held"].sum()),
         "replaced": int(o["replaced"].sum()),
         "grp_predictions": int(o["used_grp"].sum()),
         "low_confidence_frames": int((o["mode"] == 1).sum()),

@@ -48,6 +48,9 @@ class FrameData(eqx.Module):
     over the two cameras of the mean absolute intensity difference (1.0 for the first
     frame); a camera that stalls repeats its frame and this drops to ~0. None (frames
     built without it): no stall detection.
+    `growth`: how much more the pair changed since a few frames back than since the
+    previous frame (:func:`jaxloc.slam.image_growth`; ~1 for a static scene, ``inf``
+    where too few frames precede). None: the rest heuristic's hold never fires.
     Stacked over time (leading axis n) as the scan's input.
     """
 
@@ -58,6 +61,7 @@ class FrameData(eqx.Module):
     gt_pose: Float[Array, "*n 7"]
     gt_invdepth: Float[Array, "*n h w"]
     diff_prev: Float[Array, "*n"] | None = None
+    growth: Float[Array, "*n"] | None = None
 
 
 class EdgeRevision(eqx.Module):

@@ -75,6 +75,7 @@ class State(eqx.Module):
     route_align: grp.RouteAlignment  # online route alignment and the prior's gate
     n_frames: Int[Array, ""]
     n_keyframes: Int[Array, ""]
+    held: Bool[Array, ""]  # the rest heuristic held the last frame's pose
 
 
 class FrameOutput(eqx.Module):
@@ -88,9 +89,10 @@ class FrameOutput(eqx.Module):
     `prior_on`: the route prior constrained the frame's pose (tracking or its keyframe's
     BA); `on_route`: the route gate's state after the frame; `route_lateral`: the newest
     keyframe's cross-track residual from the re-aligned route after the lane offset (m);
-    `stalled`: the frame repeats the previous one while the car moves; `ba_ok`: BA (or tracking)
-    succeeded; `ba_result`: optimistix RESULTS code of the last solve; `n_buffer`:
-    keyframes in the buffer; `present`: False on chunk padding.
+    `stalled`: the frame repeats the previous one while the car moves; `held`: the rest
+    heuristic kept the previous frame's pose (the images say the car stands still);
+    `ba_ok`: BA (or tracking) succeeded; `ba_result`: optimistix RESULTS code of the
+    last solve; `n_buffer`: keyframes in the buffer; `present`: False on chunk padding.
     """
 
     T_world_cam: Float[Array, "7"]
@@ -106,6 +108,7 @@ class FrameOutput(eqx.Module):
     forced: Bool[Array, ""]
     bad_frame: Bool[Array, ""]
     stalled: Bool[Array, ""]
+    held: Bool[Array, ""]
     prior_on: Bool[Array, ""]
     on_route: Bool[Array, ""]
     route_lateral: Float[Array, ""]
@@ -272,6 +275,7 @@ def init_state(pipe: Pipeline, example: FrameData) -> State:
         route_align=grp.alignment_init(pipe.prior.align_points, pipe.prior.align_spacing_m),
         n_frames=jnp.asarray(0, jnp.int32),
         n_keyframes=jnp.asarray(0, jnp.int32),
+        held=jnp.asarray(False),
     )
 
 
@@ -515,6 +519,7 @@ class Decision(eqx.Module):
     T_pred: jaxlie.SE3
     bad: Bool[Array, ""]
     stalled: Bool[Array, ""]
+    held: Bool[Array, ""]
     T_track: jaxlie.SE3
     flow_mag: Float[Array, ""]
     confidence: Float[Array, ""]
@@ -560,12 +565,28 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     speed_track = jnp.minimum(step_len, max_step) / jnp.maximum(dt, 1e-6)
     t_ca = jnp.minimum(frame.t, state.heur.t_last_keyframe + params.heuristics.max_gap_s)
     speed = jnp.maximum(grp.constant_acceleration_speed(params.grp, state.history, t_ca), jnp.where(dt > 0, speed_track, 0.0))
+    # the rest hold (heuristic f): the images say the scene stands still; the frame
+    # keeps the last pose, so the next prediction is zero motion and a creep cannot feed
+    # itself. The tracked speed gates only the start of a hold (at speed a saturated
+    # image change can read still); once held, the images alone release it, at a looser
+    # ratio: a vehicle driving off beside a waiting car moved the tracker 0.14 m in one
+    # frame on the rendered clear drive, against images that had not changed
+    held = jnp.asarray(False)
+    if frame.growth is not None:
+        hp = params.heuristics
+        start = (frame.growth <= hp.rest_max_growth) & (speed_track < hp.rest_hold_max_speed)
+        held = hp.enabled & hp.use_rest_hold & (start | (state.held & (frame.growth <= hp.rest_release_growth)))
+        held = held & (state.n_keyframes > 0) & ~bad & frame.present
+    T_track = _se3_where(held, state.T_world_cam, T_track)
+    speed = jnp.where(held, 0.0, speed)
     heur_new, dec = heuristics.keyframe_step(params.heuristics, state.heur, confidence, flow_mag, frame.t, speed)
+    # a held frame adds no keyframe, so the max-gap clock does not restart there
+    heur_new = heuristics.HeuristicsState(heur_new.mode, jnp.where(held, state.heur.t_last_keyframe, heur_new.t_last_keyframe))
     first = state.n_keyframes == 0
-    is_kf = (dec.is_keyframe | first) & ~bad & frame.present
+    is_kf = (dec.is_keyframe | first) & ~bad & ~held & frame.present
     return Decision(
-        feats, state.n_frames, T_pred, bad, stalled, T_track, flow_mag, confidence, track_ok, track_code, track_prior_on & ~too_fast,
-        heur_new, dec, is_kf,
+        feats, state.n_frames, T_pred, bad, stalled, held, T_track, flow_mag, confidence, track_ok, track_code,
+        track_prior_on & ~too_fast & ~held, heur_new, dec, is_kf,
     )  # fmt: skip
 
 
@@ -623,6 +644,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch: Branch) -> tuple
         route_align=align,
         n_frames=state.n_frames + 1,
         n_keyframes=state.n_keyframes + is_kf.astype(jnp.int32),
+        held=jnp.where(bad, state.held, d.held),
     )
     new_state = jax.tree.map(lambda a, b: jnp.where(frame.present, a, b), new_state, state)
     out = FrameOutput(
@@ -639,6 +661,7 @@ def finish(state: State, frame: FrameData, d: Decision, branch: Branch) -> tuple
         forced=dec.forced & is_kf,
         bad_frame=bad,
         stalled=d.stalled,
+        held=d.held,
         prior_on=prior_on & ~bad,
         on_route=align.on_route,
         route_lateral=align.residual,
