@@ -167,9 +167,8 @@ def test_route_prior_tables_come_from_the_committed_runs():
 
 
 def test_paper_setup_suite_table_comes_from_the_committed_runs():
-    """The paper-setup Table I (docs/results.md) is table_one of the committed rows; being
-    single runs, it is not among the README's tables (medians of 5 only), whose summary
-    quotes only its rain averages' range."""
+    """The paper-setup Table I (README and docs/results.md) is table_one of the committed
+    rows; the README labels it as single runs and quotes its rain averages' range."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -182,7 +181,9 @@ def test_paper_setup_suite_table_comes_from_the_committed_runs():
     for line in lines:
         assert line in text, line
     readme = (root / "README.md").read_text()
-    assert not any(line in readme for line in lines if line.startswith("| MDS"))  # no row of it
+    for line in lines:
+        assert "  " + line in readme, line
+    assert "Table I of the suite with the four paper configs, one\n  run each" in readme
     rain_avg = sorted(float(line.split(" | ")[-2]) for line in lines if line.startswith("| MDS"))
     assert f"rain averages {rain_avg[0]:.0f}–{rain_avg[-1]:.0f} m" in readme
 
