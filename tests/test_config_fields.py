@@ -19,7 +19,7 @@ from jaxloc.evaluate import SWEEP_KEYS, parse_grid
 from jaxloc.slam import FrontendConfig, FrontendParams, MethodConfig, load_method_config, static_key
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-METHOD_YAMLS = sorted((ROOT / "configs").glob("mds*.yaml"))
+METHOD_YAMLS = sorted((ROOT / "configs").glob("mds*.yaml")) + sorted((ROOT / "configs" / "ablations").glob("*.yaml"))
 SECTIONS = [
     (FrontendConfig, FrontendParams),
     (grp.GrpConfig, grp.GrpParams),

@@ -338,3 +338,25 @@ def test_first_repeat_plans_the_full_evaluations_later_repeats_and_merges(scene,
     assert merge_results.main([str(early), str(later), "--out", str(tmp_path / "n")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("jaxloc: error: ") and "MDS+RP+H on rain has repeats [0, 1, 2, 3]" in err
+
+
+def test_grp_h_with_the_rest_hold_figures_come_from_the_committed_runs():
+    """The README's and docs' figure for MDS+GRP+H with the rest hold on the straight rain
+    drive is the median [min–max] of its five committed repeats, made by the committed
+    config (the paper's MDS+GRP+H plus the hold)."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+    from jaxloc.slam import load_method_config
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / "synthetic_rain_grp_h_hold_repeats5.csv")
+    assert sorted(r["repeat"] for r in rows) == list(range(5)) and {r["sequence"] for r in rows} == {"rain"}
+    cfg = load_method_config(root / rows[0]["config"])
+    base = load_method_config(root / "configs" / "mds_grp_h.yaml")
+    assert cfg.heuristics.use_rest_hold and not base.heuristics.use_rest_hold
+    assert cfg.grp == base.grp and cfg.frontend == base.frontend
+    a = sorted(r["ate_m"] for r in rows)
+    figure = f"{np.median(a):.3f} [{a[0]:.3f}–{a[-1]:.3f}] m"
+    for doc in ("README.md", "docs/results.md"):
+        assert figure in (root / doc).read_text(), (doc, figure)
