@@ -9,6 +9,8 @@ what a camera would.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -65,7 +67,7 @@ def test_the_history_carries_over_chunks_and_skips_absent_frames():
     f = _ramp_frames(24, 0.2)
     whole = image_growth(f, f, np.ones(24, bool), ImageHistory(GAP))
     h = ImageHistory(GAP)
-    parts = np.concatenate([image_growth(f[a : a + 5], f[a : a + 5], np.ones(5, bool)[: len(f[a : a + 5])], h) for a in range(0, 24, 5)])
+    parts = np.concatenate([image_growth(f[a : a + 5], f[a : a + 5], np.ones(len(f[a : a + 5]), bool), h) for a in range(0, 24, 5)])
     assert np.array_equal(whole, parts)
     present = np.ones(24, bool)
     present[10] = False  # a missing frame: no value, and the next frame's "8 back" skips it
@@ -207,6 +209,6 @@ def test_the_hold_settings_are_checked():
         with pytest.raises(ValueError, match=next(iter(bad))):
             HeuristicsConfig(**bad)
     # the gap sets the host's history: configs that differ in it do not share a batch
-    a, b = _config(True), _config(True)
-    b = MethodConfig(**{**a.__dict__, "heuristics": HeuristicsConfig(**{**a.heuristics.__dict__, "rest_image_gap": 4})})
+    a = _config(True)
+    b = dataclasses.replace(a, heuristics=dataclasses.replace(a.heuristics, rest_image_gap=4))
     assert slam.static_key(a) != slam.static_key(b)

@@ -28,8 +28,8 @@ _EDGE_SHARE = 0.2
 # a rendered rain drive (the median read 1.3-1.5 there, the quartile 1.0-1.3); anything
 # that moves covers fewer than three quarters of them, and a moving camera moves all
 _QUANTILE = 0.25
-# a medians' ratio needs a denominator: an exact repeat (a stalled camera) gives 0/0 or
-# x/0, read as no rest unless nothing changed over the long gap either
+# the quartiles' ratio needs a denominator: an exact repeat (a stalled camera) gives
+# 0/0 or x/0, read as no rest unless nothing changed over the long gap either
 _TINY = 1e-6
 
 
