@@ -351,3 +351,28 @@ def test_repeats_rows_folders_and_medians(scene, evaluated, tmp_path, capsys):
     assert main([*args, "--resume"]) == 0  # all three kept
     assert "resuming: 3 finished run(s)" in capsys.readouterr().err
     assert main(["eval", str(scene), "--configs", MDS, "--repeats", "0", "--out", str(tmp_path / "z"), *overrides()]) == 2
+
+
+def test_diagnose_rest_reports_growth_and_the_oracle(scene, evaluated, capsys):
+    """eval/diagnose_rest.py: on a drive that never stops, zeroing the motion at rest
+    changes nothing (the oracle's ATE is the run's), the growth report covers every frame
+    with 8 before it, and a missing run is a one-line error with exit code 2."""
+    import importlib.util
+    import re
+    import subprocess
+    import sys
+
+    spec = importlib.util.spec_from_file_location("diagnose_rest", ROOT / "eval/diagnose_rest.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = next(r for r in read_results_csv(evaluated / "results.csv") if (r["method"], r["threshold"]) == ("MDS", 0.6))
+    assert mod.main(["--oracle", str(evaluated), pathlib.Path(run["run_dir"]).name]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r": 0 rest frames, the estimate moved 0.00 m over them; ATE ([\d.]+) m, with that motion zeroed ([\d.]+) m", out)
+    assert m and m.group(1) == m.group(2) and abs(float(m.group(1)) - run["ate_2d_m"]) < 1e-3, out
+    g, v, _ = mod.growth(str(scene), 48, 160)
+    assert len(g) == N and np.all(np.isinf(g[:8])) and np.all(np.isfinite(g[8:])) and v is not None
+    assert mod.main([str(scene), "--height", "48", "--width", "160"]) == 0
+    assert f"{N - 8} frames with a growth" in capsys.readouterr().out
+    bad = subprocess.run([sys.executable, str(ROOT / "eval/diagnose_rest.py"), "--oracle", str(evaluated), "nope"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("jaxloc: error: ") and len(bad.stderr.strip().splitlines()) == 1

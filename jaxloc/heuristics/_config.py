@@ -78,7 +78,8 @@ class HeuristicsConfig:
       ratio stays at most `rest_release_growth` (below `rest_max_growth`: only while
       the start's conditions hold). Measured at 96×320, 8 frames back:
       over the rendered drives' stops the ratio is at most 1.3 on 64–93 % of the
-      frames, and 1.2–1.55 where a vehicle beside the waiting car drives off; moving
+      frames (64 % where a vehicle beside the waiting car drives off, and at most 1.6
+      on 91 %: `eval/diagnose_rest.py`); moving
       at 1 m/s or more it is above 1.3 on every frame of the five drives; on real
       KITTI video at 4–10 m/s a saturated change reads at most 1.6 on 10 % of the
       frames — hence the speed gate on the start.
