@@ -22,8 +22,11 @@ Two tables, on frame pairs (i, i + 1):
    length of the error and its median component along the reference flow (> 0: the
    source overshoots, < 0: it falls short) for the learned network (``predict_flow``
    from zero flow, `--iters` updates, every cell) and for the classical source (DIS,
-   forward-backward checked and pooled per cell, the cells it keeps); the same for the
-   stereo disparity per bin of the reference disparity (signed: > 0 reads nearer).
+   forward-backward checked and pooled per cell, the cells it keeps), and for the network
+   started at the reference flow instead ("warm": where it goes from the answer, as the
+   VO's tracking starts from a prediction; a bias there is the update operator's fixed
+   point, not a start too far away); the same for the stereo disparity per bin of the
+   reference disparity (signed: > 0 reads nearer).
 2. **PnP on the grid** (unless `--no-pnp`): each frame's pose from the previous one by
    RANSAC-PnP (OpenCV, 1 px at the working size) on the cells' 3-D points from a stereo
    source and their targets from a temporal source, chained; ATE (m, 7-DoF) and the
@@ -192,6 +195,14 @@ class Sources:
         self.reference_path = ref_path
         model, _ = net.load_weights(weights) if weights else net.load_default()
         self._predict = jax.jit(lambda a, b: net.predict_flow(model, a, b, iters))
+
+        def warm(a, b, coords1):
+            fm = model.encode_features(jnp.stack([a, b]))
+            hidden, inp = model.encode_context(a[None])
+            it = net.run_updates(model, model.corr_pyramid(fm[:1], fm[1:]), hidden, inp, coords1[None], iters)
+            return it.targets[-1][0]
+
+        self._warm = jax.jit(warm)
         self.classical = ClassicalConfig()
         self._frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -232,7 +243,11 @@ class Sources:
         f8, c8 = np.asarray(f8, np.float64), np.asarray(c8)
         every = np.ones((g.h, g.w), bool)
         lrn = Field(f8[1], every, -f8[0, ..., 0], every)
-        return dict(reference=ref, classical=cls, learned=lrn)
+        grid = np.stack([xs, ys], -1)
+        start = grid + np.where(fok[..., None], flow, 0.0)
+        w8 = np.asarray(self._warm(jnp.asarray(Li), jnp.asarray(Lj), jnp.asarray(start, jnp.float32)), np.float64) - grid
+        warm = Field(w8, every, lrn.disparity, every)
+        return dict(reference=ref, classical=cls, learned=lrn, warm=warm)
 
     def pairs(self):
         for i in range(len(self.seq) - 1):
@@ -242,7 +257,7 @@ class Sources:
 def accuracy(src: Sources, fields: list[dict[str, Field]]) -> dict:
     """Table 1's rows: errors of the learned and classical sources per motion bin."""
     out = {}
-    for name in ("learned", "classical"):
+    for name in ("learned", "warm", "classical"):
         ef, rf, ed, rd = [], [], [], []
         for fl in fields:
             ref, s = fl["reference"], fl[name]
@@ -296,12 +311,12 @@ def report(acc: dict, pnp: list[dict] | None, src: Sources) -> str:
         "",
         "Temporal flow, frame i -> i+1 (1/8 px): median |error| and median error along the reference flow",
         "",
-        "| reference flow | learned n | learned abs | learned along | classical n | classical abs | classical along |",
-        "|---|---|---|---|---|---|---|",
+        "| reference flow | learned n | learned abs | learned along | warm abs | warm along | classical n | classical abs | classical along |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for a, b in zip(acc["learned"]["flow"], acc["classical"]["flow"]):
+    for a, c, b in zip(acc["learned"]["flow"], acc["warm"]["flow"], acc["classical"]["flow"]):
         rng = f"[{a['lo']:g}, {a['hi']:g})"
-        lines.append(f"| {rng} | {a['n']} | {a['abs']:.3f} | {_fmt(a['bias'])} | {b['n']} | {b['abs']:.3f} | {_fmt(b['bias'])} |")
+        lines.append(f"| {rng} | {a['n']} | {a['abs']:.3f} | {_fmt(a['bias'])} | {c['abs']:.3f} | {_fmt(c['bias'])} | {b['n']} | {b['abs']:.3f} | {_fmt(b['bias'])} |")
     lines += [
         "",
         "Stereo disparity (1/8 px): median |error| and median signed error (> 0: reads nearer)",

@@ -131,6 +131,37 @@ def test_bank_batches_and_warm_starts(tmp_path):
     assert len(val) == 2 and val[0].flow.shape == (48, 160, 2)
 
 
+def test_near_starts_sit_at_the_ground_truth_and_leave_the_wide_ones_unchanged():
+    """Near starts: the block-mean ground truth scaled within 1 ∓ near_scale plus
+    N(0, near_sigma) per block, recovered by least squares; with no near starts the
+    draws are the wide starts' own (an independent re-implementation)."""
+    rng0 = np.random.default_rng(4)
+    B, H, W = 6, 48, 160
+    flow = np.repeat(np.repeat(rng0.uniform(-3, 3, (B, H // 8, W // 8, 2)), 8, 1), 8, 2).astype(np.float32) * 8
+    valid = np.ones((B, H, W), bool)
+    blk = flow[:, ::8, ::8] / 8
+    init = jn.warm_start(np.random.default_rng(1), flow, valid, 0.0, (0.3, 1.9), (1.0, 0.1, 0.05))
+    for k in range(B):
+        x, y = blk[k].ravel(), init[k].ravel()
+        s = float(x @ y / (x @ x))
+        assert 0.9 - 0.01 <= s <= 1.1 + 0.01
+        assert 0.04 < (y - s * x).std() < 0.06
+    rng = np.random.default_rng(2)
+    want = np.zeros_like(init)
+    for k in range(B):
+        if rng.uniform() >= 0.5:
+            continue
+        want[k] = blk[k] * rng.uniform(0.3, 1.9) + rng.normal(0, 0.5, 2) + rng.normal(0, 0.25, blk[k].shape)
+    got = jn.warm_start(np.random.default_rng(2), flow, valid, 0.5, (0.3, 1.9))
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    assert np.any(got != 0) and np.any(np.all(got == 0, axis=(1, 2, 3)))
+    # both kinds in one batch: a pair is zero, wide or near by one uniform draw
+    mixed = jn.warm_start(np.random.default_rng(3), flow, valid, 0.4, (0.3, 1.9), (0.4, 0.1, 0.05))
+    assert mixed.shape == init.shape
+    with pytest.raises(ValueError, match="near_fraction"):
+        jn.DataConfig(warm_fraction=0.7, near_fraction=0.5)
+
+
 def test_resume_accepts_fields_added_since_at_their_defaults_and_refuses_changes(tmp_path):
     """A run resumes when its checkpoint's config lacks a field that was added later (read
     back, it takes the default: the same config), and refuses a changed value."""

@@ -75,6 +75,14 @@ class DataConfig:
       plus N(0, 0.25) px per block (all at 1/8). Without overshooting pairs the network
       learns to correct flows that fall short but not ones that go too far, and a VO
       started from a constant-velocity prediction then runs away.
+    - `near_fraction`: share of pairs (beside the `warm_fraction` ones) whose iterations
+      start at the block-mean ground truth itself, scaled by U(1 ∓ `near_scale`) and
+      moved by N(0, `near_sigma`) per block (1/8 px): the VO's own case, a tracked frame
+      started from a good constant-velocity prediction and window edges from poses BA
+      has already fitted. The wide warm starts are never within half a cell of the
+      answer (their shift alone is N(0, 0.5)), so without these the network is only ever
+      taught to move; on real video it then moves away from a correct start (+0.3 cells
+      at 0.5–1 cell of flow, ``eval/diagnose_flow.py``'s "warm" columns).
     - `height`, `width`: image size (multiples of 8). Bank clips stored larger are
       drawn as random crops of this size (:class:`jaxloc.synth.ClipBank`): a real bank
       made at 192×640 and drawn at 96×320 trains the doubled resolution's motions and
@@ -101,12 +109,19 @@ class DataConfig:
     bank_val_clips: int = 40
     warm_fraction: float = 0.0
     warm_scale: tuple[float, float] = (0.3, 1.9)
+    near_fraction: float = 0.0
+    near_scale: float = 0.1
+    near_sigma: float = 0.05
     real_bank: str = ""
     real_fraction: float = 0.0
     still_fraction: float = 0.0
     still_motion: tuple[float, float] = (3.0, 10.0)
 
     def __post_init__(self):
+        if not (0.0 <= self.warm_fraction and 0.0 <= self.near_fraction and self.warm_fraction + self.near_fraction <= 1.0):
+            raise ValueError(f"data.warm_fraction and data.near_fraction must be >= 0 with a sum <= 1, got {self.warm_fraction} + {self.near_fraction}")
+        if not 0.0 <= self.near_scale < 1.0 or self.near_sigma < 0.0:
+            raise ValueError(f"data.near_scale must be in [0, 1) and data.near_sigma >= 0, got {self.near_scale}, {self.near_sigma}")
         if not 0.0 <= self.still_fraction <= 1.0:
             raise ValueError(f"data.still_fraction must be in [0, 1], got {self.still_fraction}")
         if self.still_fraction > 0 and self.real_fraction <= 0:
@@ -290,7 +305,7 @@ def make_batch(cfg: TrainConfig, step: int) -> dict[str, np.ndarray]:
         "flow": flow,
         "valid": valid,
         "step_fraction": rng.uniform(d.step_fraction_min, 1.0, cfg.batch).astype(np.float32),
-        "init_flow8": warm_start(rng, flow, valid, d.warm_fraction, d.warm_scale),
+        "init_flow8": warm_start(rng, flow, valid, d.warm_fraction, d.warm_scale, (d.near_fraction, d.near_scale, d.near_sigma)),
     }
     if cfg.ba.weight > 0:
         out["windows"] = make_windows(cfg, rng, cfg.ba.windows)
@@ -337,21 +352,31 @@ def bank_windows(bank, rng: np.random.Generator, n: int, b: BALossConfig, preset
     }
 
 
-def warm_start(rng: np.random.Generator, flow: np.ndarray, valid: np.ndarray, fraction: float, scale=(0.3, 1.9)) -> np.ndarray:
+def warm_start(
+    rng: np.random.Generator, flow: np.ndarray, valid: np.ndarray, fraction: float, scale=(0.3, 1.9), near=(0.0, 0.1, 0.05)
+) -> np.ndarray:
     """Initial 1/8-resolution flow per pair: zero, or (`fraction` of pairs) the block-mean
-    ground truth, scaled and perturbed (blocks without valid pixels take the pair's mean)."""
+    ground truth scaled by U(`scale`) and shifted (N(0, 0.5) for the pair, N(0, 0.25) per
+    block), or (``near[0]`` of pairs) the block-mean ground truth scaled by U(1 ∓
+    ``near[1]``) plus N(0, ``near[2]``) per block. Blocks without valid pixels take the
+    pair's mean. With ``near[0] = 0`` the draws are those of the wide starts alone."""
     B, H, W, _ = flow.shape
     s = 8
+    near_fraction, near_scale, near_sigma = near
     out = np.zeros((B, H // s, W // s, 2), np.float32)
     for b in range(B):
-        if rng.uniform() >= fraction:
+        u = rng.uniform()
+        if u >= fraction + near_fraction:
             continue
         v = valid[b].reshape(H // s, s, W // s, s).astype(np.float32)
         f = (flow[b] * valid[b][..., None]).reshape(H // s, s, W // s, s, 2)
         n = v.sum((1, 3))
         mean_all = (flow[b][valid[b]].mean(0) if valid[b].any() else np.zeros(2)) / s
         blk = np.where(n[..., None] > 0, f.sum((1, 3)) / np.maximum(n, 1)[..., None] / s, mean_all)
-        out[b] = blk * rng.uniform(*scale) + rng.normal(0, 0.5, 2) + rng.normal(0, 0.25, blk.shape)
+        if u < fraction:
+            out[b] = blk * rng.uniform(*scale) + rng.normal(0, 0.5, 2) + rng.normal(0, 0.25, blk.shape)
+        else:
+            out[b] = blk * rng.uniform(1.0 - near_scale, 1.0 + near_scale) + rng.normal(0, near_sigma, blk.shape)
     return out.astype(np.float32)
 
 
