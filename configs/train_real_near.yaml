@@ -1,10 +1,10 @@
 # The shipped real-video fine-tune (train_real_ms.yaml) continued with a quarter of the
 # pairs started near the answer: the block-mean ground truth within 1 -/+ 0.1 plus
 # 0.05 cells of noise per block (data.near_fraction), the VO's own case (tracking from a
-# constant-velocity prediction, window edges from fitted poses). The wide warm starts
-# alone are never within half a cell of the answer, and on real video the network then
-# moves away from a correct start (eval/diagnose_flow.py, "warm" columns). Same banks as
-# train_real_ms.yaml; kitti_clip (the evaluation clip) is never in it. 2 CPU cores:
+# constant-velocity prediction, window edges from fitted poses); the wide warm starts
+# alone are never within half a cell of the answer (eval/diagnose_flow.py's "warm"
+# columns measure the network from such a start). Same banks as train_real_ms.yaml;
+# kitti_clip (the evaluation clip) is never in it. 2 CPU cores (~16 min):
 #   .venv/bin/python train/render_bank.py runs/bank96 --clips 400 --seed 1            (~4 min)
 #   .venv/bin/python train/make_real_bank.py runs/real192 ../shared/data/kitti_raw_0926_0001 ../shared/data/kitti_raw_0926_extract --height 192 --width 640 --static-tol 2.0   (~6 min)
 #   jaxloc train --config configs/train_real_near.yaml --out runs/real_near --init-from jaxloc/net/weights/real_ms.eqx

@@ -23,10 +23,11 @@ Two tables, on frame pairs (i, i + 1):
    source overshoots, < 0: it falls short) for the learned network (``predict_flow``
    from zero flow, `--iters` updates, every cell) and for the classical source (DIS,
    forward-backward checked and pooled per cell, the cells it keeps), and for the network
-   started at the reference flow instead ("warm": where it goes from the answer, as the
-   VO's tracking starts from a prediction; a bias there is the update operator's fixed
-   point, not a start too far away); the same for the stereo disparity per bin of the
-   reference disparity (signed: > 0 reads nearer).
+   started near the answer instead ("warm": the flow the true motion induces through the
+   reference depth, and through SGBM's or the nearest cell's where the reference has
+   none, as the VO's tracking starts from a prediction through its depth; a bias there
+   is the update operator's own, not a start too far away); the same for the stereo
+   disparity per bin of the reference disparity (signed: > 0 reads nearer).
 2. **PnP on the grid** (unless `--no-pnp`): each frame's pose from the previous one by
    RANSAC-PnP (OpenCV, 1 px at the working size) on the cells' 3-D points from a stereo
    source and their targets from a temporal source, chained; ATE (m, 7-DoF) and the
@@ -43,6 +44,7 @@ import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import ndimage
 
 from jaxloc import net
 from jaxloc.classical import ClassicalConfig, block_targets, dense_flow, stereo_disparity
@@ -244,7 +246,17 @@ class Sources:
         every = np.ones((g.h, g.w), bool)
         lrn = Field(f8[1], every, -f8[0, ..., 0], every)
         grid = np.stack([xs, ys], -1)
-        start = grid + np.where(fok[..., None], flow, 0.0)
+        # the warm start is a whole field, as the VO's (the flow its poses induce through
+        # its depth): the reference depth, else the working size's SGBM, else the nearest
+        # of those, all through the true motion; a field of isolated true cells in zeros
+        # would be no start the network ever meets
+        inv_start = np.where(inv > 0, inv, np.where(dok, dmean / (g.fx * g.baseline), 0.0))
+        have = inv_start > 0
+        if have.any() and not have.all():
+            _, (iy, ix) = ndimage.distance_transform_edt(~have, return_indices=True)
+            inv_start = inv_start[iy, ix]
+        flow_start, ok_start = induced_flow(g, inv_start, np.linalg.inv(poses[i + 1]) @ poses[i])
+        start = grid + np.where(ok_start[..., None], flow_start, 0.0)
         w8 = np.asarray(self._warm(jnp.asarray(Li), jnp.asarray(Lj), jnp.asarray(start, jnp.float32)), np.float64) - grid
         warm = Field(w8, every, lrn.disparity, every)
         return dict(reference=ref, classical=cls, learned=lrn, warm=warm)

@@ -80,9 +80,9 @@ class DataConfig:
       moved by N(0, `near_sigma`) per block (1/8 px): the VO's own case, a tracked frame
       started from a good constant-velocity prediction and window edges from poses BA
       has already fitted. The wide warm starts are never within half a cell of the
-      answer (their shift alone is N(0, 0.5)), so without these the network is only ever
-      taught to move; on real video it then moves away from a correct start (+0.3 cells
-      at 0.5–1 cell of flow, ``eval/diagnose_flow.py``'s "warm" columns).
+      answer (their shift alone is N(0, 0.5)), so without these the network is never
+      taught the start the VO gives it most (``eval/diagnose_flow.py``'s "warm" columns
+      measure it there).
     - `height`, `width`: image size (multiples of 8). Bank clips stored larger are
       drawn as random crops of this size (:class:`jaxloc.synth.ClipBank`): a real bank
       made at 192×640 and drawn at 96×320 trains the doubled resolution's motions and
