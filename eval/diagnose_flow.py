@@ -119,7 +119,9 @@ def induced_flow(grid: Grid, invdepth: np.ndarray, T_j_i: np.ndarray) -> tuple[n
 def pooled_disparity(disp: np.ndarray, valid: np.ndarray, block: int, min_valid: float, max_spread: float | None = None):
     """Per block × block cell: the mean of the valid disparities (px of `disp`'s image) and
     whether the cell counts (at least `min_valid` of its pixels valid and, with
-    `max_spread`, their standard deviation at most that)."""
+    `max_spread`, their standard deviation at most that). In float64: the VO's own
+    pooling (:func:`jaxloc.classical.block_targets`) is float32, and RANSAC-PnP at a 1 px
+    threshold turns that rounding into a different inlier set."""
     H, W = disp.shape
     h, w = H // block, W // block
     d = disp[: h * block, : w * block].reshape(h, block, w, block).astype(np.float64)
@@ -229,23 +231,23 @@ class Sources:
         """The three sources' fields of the pair (i, i + 1)."""
         g = self.grid
         (Li, Ri), (Lj, _) = self.frame(i), self.frame(i + 1)
-        poses = self.seq.poses
+        T_j_i = np.linalg.inv(self.seq.poses[i + 1]) @ self.seq.poses[i]
+        xs, ys = np.meshgrid(np.arange(g.w), np.arange(g.h))
+        grid = np.stack([xs, ys], -1)
         inv = self.reference_invdepth(i)
-        flow, fok = induced_flow(g, inv, np.linalg.inv(poses[i + 1]) @ poses[i])
+        flow, fok = induced_flow(g, inv, T_j_i)
         ref = Field(flow, fok, inv * g.fx * g.baseline / CELL, inv > 0)
 
         f, fv = dense_flow(Li, Lj, self.classical)
         tgt, conf = block_targets(f, fv, self.classical.min_valid_frac)
-        xs, ys = np.meshgrid(np.arange(g.w), np.arange(g.h))
         d, dv = stereo_disparity(Li, Ri, self.classical)
         dmean, dok = pooled_disparity(d, dv, CELL, self.classical.min_valid_frac)
-        cls = Field(tgt - np.stack([xs, ys], -1), conf > 0, dmean / CELL, dok)
+        cls = Field(tgt - grid, conf > 0, dmean / CELL, dok)
 
-        _, c8, f8 = self._predict(jnp.stack([jnp.asarray(Li), jnp.asarray(Li)]), jnp.stack([jnp.asarray(Ri), jnp.asarray(Lj)]))
-        f8, c8 = np.asarray(f8, np.float64), np.asarray(c8)
+        _, _, f8 = self._predict(jnp.stack([jnp.asarray(Li), jnp.asarray(Li)]), jnp.stack([jnp.asarray(Ri), jnp.asarray(Lj)]))
+        f8 = np.asarray(f8, np.float64)
         every = np.ones((g.h, g.w), bool)
         lrn = Field(f8[1], every, -f8[0, ..., 0], every)
-        grid = np.stack([xs, ys], -1)
         # the warm start is a whole field, as the VO's (the flow its poses induce through
         # its depth): the reference depth, else the working size's SGBM, else the nearest
         # of those, all through the true motion; a field of isolated true cells in zeros
@@ -255,7 +257,7 @@ class Sources:
         if have.any() and not have.all():
             _, (iy, ix) = ndimage.distance_transform_edt(~have, return_indices=True)
             inv_start = inv_start[iy, ix]
-        flow_start, ok_start = induced_flow(g, inv_start, np.linalg.inv(poses[i + 1]) @ poses[i])
+        flow_start, ok_start = induced_flow(g, inv_start, T_j_i)
         start = grid + np.where(ok_start[..., None], flow_start, 0.0)
         w8 = np.asarray(self._warm(jnp.asarray(Li), jnp.asarray(Lj), jnp.asarray(start, jnp.float32)), np.float64) - grid
         warm = Field(w8, every, lrn.disparity, every)
@@ -263,7 +265,7 @@ class Sources:
 
     def pairs(self):
         for i in range(len(self.seq) - 1):
-            yield i, self.fields(i)
+            yield self.fields(i)
 
 
 def accuracy(src: Sources, fields: list[dict[str, Field]]) -> dict:
@@ -300,8 +302,7 @@ def pnp_table(src: Sources, fields: list[dict[str, Field]]) -> list[dict]:
                 step = pnp_step(src.grid, s.disparity, s.disp_ok, t.flow, t.flow_ok)
                 if step is None:  # keep the last motion (a constant-velocity guess)
                     lost += 1
-                    step = np.linalg.inv(poses[-2]) @ poses[-1] if len(poses) > 1 else np.eye(4)
-                    step = np.linalg.inv(step)
+                    step = np.linalg.inv(poses[-1]) @ poses[-2] if len(poses) > 1 else np.eye(4)
                 T = T @ np.linalg.inv(step)
                 poses.append(T.copy())
             est = Trajectory.from_matrices(seq.times, np.array(poses), f"pnp {stereo}/{temporal}")
@@ -361,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.iters < 1:
         p.error(f"--iters must be >= 1, got {a.iters}")
     src = Sources(a.sequence, a.height, a.width, a.max_frames, a.weights, a.iters, a.reference_from)
-    fields = [f for _, f in src.pairs()]
+    fields = list(src.pairs())
     print(report(accuracy(src, fields), None if a.no_pnp else pnp_table(src, fields), src))
     return 0
 
