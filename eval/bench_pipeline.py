@@ -18,6 +18,13 @@
 4. **Memory** — peak RSS of a run over `--rss-frames` (default 1000 and 4000) frames of an
    analytic-world sequence, each in a fresh subprocess; the ratio must be ≤ 1.05 (the
    state is fixed-size and frames stream: memory is O(1) in sequence length).
+7. **Trace** (`--profile DIR`) — a second run of `configs/mds.yaml` (with the
+   `--real-compare` overrides) on `--real-seq` under ``jax.profiler``; the trace stays in
+   DIR (TensorBoard or Perfetto read it). Printed: the XLA:CPU thunks' self time by kind
+   (convolutions, matrix products, gathers and scatters, layout copies, other fused
+   loops), the executor threads' waits and the host's Python time, in ms per frame
+   summed over the threads. Tracing every thunk slows the run (about 2.5× on
+   `kitti_clip`), so the shares are the finding, not the times.
 6. **Real sequence** — `configs/mds.yaml` (its own working resolution) on `--real-seq`
    (default ../shared/data/kitti_clip) through `jaxloc eval --repeats K` (repeat k starts
    k frames later, with sensor-level noise): the median and range of ms/frame (keyframes
@@ -28,6 +35,7 @@
         [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
         [--compile-only [--compile-seq DIR]]
         [--real-only [--real-seq DIR] [--real-repeats 5] [--real-compare KEY=VALUE ...]]
+        [--profile DIR [--real-seq DIR] [--real-compare KEY=VALUE ...]]
 
 ``--rss-only`` runs part 4 alone (the learned source's 5 000 frames take hours on CPU;
 the speed parts are not needed for the memory figure).
@@ -129,7 +137,8 @@ def _profile(cfg, seq) -> dict:
         pyr = m.corr_pyramid(f[0][None], f[1][None])
         net, inp = m.encode_context(left[None])
         grid = pixel_grid(h, w)
-        update = eqx.filter_jit(lambda p, n, i, c: m.update_step(p, n, i, grid, c))
+        # what the VO reads of an update: the convex-upsampling mask is not computed there
+        update = eqx.filter_jit(lambda p, n, i, c: (lambda o: (o.net, o.delta, o.confidence, o.eta))(m.update_step(p, n, i, grid, c)))
         res["update_ms"] = _time(update, pyr, net, inp, grid[None])
         # one iteration over the edges a keyframe updates, and the same with the next
         # frame's encoder dispatched beside it: well below the sum, overlapping them pays
@@ -178,6 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--real-repeats", type=int, default=5)
     ap.add_argument("--real-compare", nargs="*", default=[], metavar="KEY=VALUE",
                     help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0)")
+    ap.add_argument("--profile", metavar="DIR", help="only the trace (7): a traced run of configs/mds.yaml on --real-seq, kept in DIR")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -196,6 +206,13 @@ def main(argv: list[str] | None = None) -> None:
             report.pop(k)
         report.update(config="configs/mds.yaml", sequence=args.compile_seq)
         _compile(args, report)
+        print(json.dumps(report))
+        return
+    if args.profile:
+        for k in ("source", "resolution"):
+            report.pop(k)
+        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=list(args.real_compare))
+        report["trace"] = _trace(args.real_seq, list(args.real_compare), pathlib.Path(args.profile))
         print(json.dumps(report))
         return
     if args.real_only:
@@ -328,6 +345,86 @@ def _frame_split(seq_dir: str, sets: list[str]) -> dict:
     dt = np.diff(np.array(stamps)) * 1000.0
     is_kf = np.array(kf[1:], bool)
     return {"keyframe_ms": float(np.median(dt[is_kf])), "tracked_ms": float(np.median(dt[~is_kf]))}
+
+
+# Kinds of XLA:CPU thunks, by the instruction names the compiler gives them; the first
+# pattern that matches wins. YNNPACK/XNNPACK/oneDNN fusions hold the convolutions here.
+_KINDS = (
+    ("waiting (executor threads)", r"\(wait for completion\)|Await"),
+    ("host (Python: decoding, queues)", r"^\$"),
+    ("convolutions", r"^(ynn_fusion|xnn_fusion|onednn|convolution)"),
+    ("matrix products", r"^dot"),
+    ("gathers and scatters", r"gather|scatter|dynamic-slice|dynamic-update-slice|dynamic_slice|dynamic_update_slice"),
+    ("layout copies", r"transpose|^copy"),
+    ("other fused loops and thunks", r""),
+)
+
+
+def thunk_self_times(events) -> dict[str, int]:
+    """Self time (ns) per event name of one thread's events ``(name, start_ns, duration_ns)``:
+    an event's duration less that of the events nested in it."""
+    self_t: dict[str, int] = {}
+    stack: list[tuple[int, int, str]] = []
+    for name, s, d in sorted(events, key=lambda e: (e[1], -e[2])):
+        while stack and stack[-1][0] + stack[-1][1] <= s:
+            stack.pop()
+        if stack:
+            self_t[stack[-1][2]] -= d
+        self_t[name] = self_t.get(name, 0) + d
+        stack.append((s, d, name))
+    return self_t
+
+
+def thunk_kind(name: str) -> str:
+    import re
+
+    return next(k for k, pat in _KINDS if re.search(pat, name))
+
+
+def kind_times(xplane: pathlib.Path) -> dict[str, float]:
+    """Self time (ms) by thunk kind over the CPU threads of a ``jax.profiler`` trace file."""
+    import jax
+
+    data = jax.profiler.ProfileData.from_file(str(xplane))
+    kinds: dict[str, float] = {k: 0.0 for k, _ in _KINDS}
+    for plane in data.planes:
+        if plane.name != "/host:CPU":
+            continue
+        for line in plane.lines:
+            if line.name == "python":  # the interpreter's own line: its calls nest the rest
+                continue
+            evs = [(e.name, e.start_ns, e.duration_ns) for e in line.events
+                   if not e.name.startswith(("ThreadpoolListener", "end: ")) and e.name != "ThunkExecutor::Execute"]  # fmt: skip
+            for name, ns in thunk_self_times(evs).items():
+                kinds[thunk_kind(name)] += ns / 1e6
+    return kinds
+
+
+def _trace(seq_dir: str, sets: list[str], out: pathlib.Path) -> dict:
+    """Part 7: a traced second run (the first compiles), self times by kind, ms/frame."""
+    import jax
+
+    from jaxloc.compile_cache import enable_compile_cache
+    from jaxloc.slam import load_method_config, open_for_method, run_sequence
+
+    enable_compile_cache()
+    cfg = load_method_config(ROOT / "configs" / "mds.yaml", sets)
+    run_sequence(open_for_method(seq_dir, cfg), cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with jax.profiler.trace(str(out)):
+        r = run_sequence(open_for_method(seq_dir, cfg), cfg)
+    wall = time.perf_counter() - t0
+    pb = max(out.rglob("*.xplane.pb"), key=lambda p: p.stat().st_mtime)
+    kinds = kind_times(pb)
+    n = len(r.outputs["is_keyframe"])
+    busy = sum(v for k, v in kinds.items() if not k.startswith(("waiting", "host")))
+    print(f"trace of {n} frames ({int(r.outputs['is_keyframe'].sum())} keyframes) in {out}: {1000.0 * wall / n:.1f} ms/frame traced, "
+          f"{r.ms_per_frame:.1f} as the run reports it; self time per frame, summed over threads:")  # fmt: skip
+    for k, v in kinds.items():
+        share = f"{100.0 * v / busy:5.1f} % of the XLA work" if not k.startswith(("waiting", "host")) else ""
+        print(f"  {k:30s} {v / n:8.1f} ms  {share}")
+    return {"frames": n, "traced_ms_per_frame": 1000.0 * wall / n, "self_ms_per_frame": {k: v / n for k, v in kinds.items()}}
 
 
 def _rss(args, cache: pathlib.Path, report: dict) -> None:

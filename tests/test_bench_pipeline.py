@@ -1,0 +1,53 @@
+"""eval/bench_pipeline.py's trace reading: self times of nested events, kinds of thunks."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def mod():
+    spec = importlib.util.spec_from_file_location("bench_pipeline", ROOT / "eval/bench_pipeline.py")
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    return m
+
+
+def test_self_time_is_the_duration_less_the_nested_events(mod):
+    # a [0, 100) holds b [10, 40) (which holds c [20, 30)) and d [50, 60); e stands alone;
+    # a second event named b, [70, 75) inside a, adds to b's total.
+    events = [("a", 0, 100), ("b", 10, 30), ("c", 20, 10), ("d", 50, 10), ("b", 70, 5), ("e", 200, 10)]
+    got = mod.thunk_self_times(events[::-1])  # the order given does not matter
+    assert got == {"a": 100 - 30 - 10 - 5, "b": 30 - 10 + 5, "c": 10, "d": 10, "e": 10}
+    assert sum(got.values()) == 100 + 10  # the union of the intervals
+
+
+def test_thunk_kinds(mod):
+    assert mod.thunk_kind("ynn_fusion.106") == "convolutions"
+    assert mod.thunk_kind("convolution.3") == "convolutions"
+    assert mod.thunk_kind("dot_general.2") == "matrix products"
+    assert mod.thunk_kind("bitcast_gather_fusion.1") == "gathers and scatters"
+    assert mod.thunk_kind("transpose_copy_fusion") == "layout copies"
+    assert mod.thunk_kind("copy.26") == "layout copies"
+    assert mod.thunk_kind("ThunkExecutor::Execute (wait for completion)").startswith("waiting")
+    assert mod.thunk_kind("$<unknown> imdecode").startswith("host")
+    assert mod.thunk_kind("multiply_add_fusion.3") == "other fused loops and thunks"
+
+
+def test_a_traced_convolution_is_read_as_convolutions(mod, tmp_path):
+    f = jax.jit(lambda x, w: jax.nn.relu(jax.lax.conv_general_dilated(x, w, (1, 1), "SAME")))
+    x, w = jnp.ones((4, 48, 24, 80)), jnp.full((48, 48, 3, 3), 0.01)
+    f(x, w).block_until_ready()
+    with jax.profiler.trace(str(tmp_path)):
+        for _ in range(5):
+            f(x, w).block_until_ready()
+    kinds = mod.kind_times(next(tmp_path.rglob("*.xplane.pb")))
+    xla = {k: v for k, v in kinds.items() if not k.startswith(("waiting", "host"))}
+    assert max(xla, key=xla.get) == "convolutions" and xla["convolutions"] > 0
