@@ -20,11 +20,13 @@
    state is fixed-size and frames stream: memory is O(1) in sequence length).
 7. **Trace** (`--profile DIR`) — a second run of `configs/mds.yaml` (with the
    `--real-compare` overrides) on `--real-seq` under ``jax.profiler``; the trace stays in
-   DIR (TensorBoard or Perfetto read it). Printed: the XLA:CPU thunks' self time by kind
-   (convolutions, matrix products, gathers and scatters, layout copies, other fused
-   loops), the executor threads' waits and the host's Python time, in ms per frame
-   summed over the threads. Tracing every thunk slows the run (about 2.5× on
-   `kitti_clip`), so the shares are the finding, not the times.
+   DIR (TensorBoard or Perfetto read it), with the optimised programs XLA dumps
+   (DIR/hlo). Printed, in ms per frame summed over the threads: the XLA:CPU thunks' self
+   time by kind (convolutions, matrix products, gathers and scatters, layout copies,
+   other fused loops), the executor threads' waits and the host's time; then the XLA
+   work by the step's part, read from the named scopes of jaxloc/slam/_step.py
+   (encoder; tracking / keyframe × correlation, update, BA). Tracing every thunk slows
+   the run (about 2.5× on `kitti_clip`), so the shares are the finding, not the times.
 6. **Real sequence** — `configs/mds.yaml` (its own working resolution) on `--real-seq`
    (default ../shared/data/kitti_clip) through `jaxloc eval --repeats K` (repeat k starts
    k frames later, with sensor-level noise): the median and range of ms/frame (keyframes
@@ -194,6 +196,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.rss_child:
         _rss_child(args.rss_child[0], args.rss_child[1], args.height, args.width)
         return
+    if args.profile:  # before the backend starts: XLA reads its flags once
+        dump = pathlib.Path(args.profile, "hlo").resolve()
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_dump_to={dump} --xla_dump_hlo_as_text".strip()
 
     import jax
 
@@ -351,7 +356,7 @@ def _frame_split(seq_dir: str, sets: list[str]) -> dict:
 # pattern that matches wins. YNNPACK/XNNPACK/oneDNN fusions hold the convolutions here.
 _KINDS = (
     ("waiting (executor threads)", r"\(wait for completion\)|Await"),
-    ("host (Python: decoding, queues)", r"^\$"),
+    ("host (Python, runtime)", r"^\$"),
     ("convolutions", r"^(ynn_fusion|xnn_fusion|onednn|convolution)"),
     ("matrix products", r"^dot"),
     ("gathers and scatters", r"gather|scatter|dynamic-slice|dynamic-update-slice|dynamic_slice|dynamic_update_slice"),
@@ -361,7 +366,7 @@ _KINDS = (
 
 
 def thunk_self_times(events) -> dict[str, int]:
-    """Self time (ns) per event name of one thread's events ``(name, start_ns, duration_ns)``:
+    """Self time (ns) per key of one thread's events ``(key, start_ns, duration_ns)``:
     an event's duration less that of the events nested in it."""
     self_t: dict[str, int] = {}
     stack: list[tuple[int, int, str]] = []
@@ -381,22 +386,69 @@ def thunk_kind(name: str) -> str:
     return next(k for k, pat in _KINDS if re.search(pat, name))
 
 
-def kind_times(xplane: pathlib.Path) -> dict[str, float]:
-    """Self time (ms) by thunk kind over the CPU threads of a ``jax.profiler`` trace file."""
+# The step's named scopes (jaxloc/slam/_step.py): where a frame is, and what it runs.
+_STAGES = ("encoder", "tracking", "keyframe")
+_PARTS = ("correlation", "update", "ba")
+
+
+def scope_part(op_name: str) -> str:
+    """``"tracking/update"``, ``"keyframe/ba"``, ``"encoder"``, ... from an HLO op_name
+    path (``jit(f)/while/body/keyframe/update/conv_general_dilated``); ``"other"``."""
+    names = op_name.split("/")
+    stage = next((n for n in names if n in _STAGES), None)
+    part = next((n for n in names if n in _PARTS), None)
+    if stage is None:
+        return "other"
+    return stage if stage == "encoder" or part is None else f"{stage}/{part}"
+
+
+def hlo_parts(dump: pathlib.Path) -> dict[tuple[str, str], str]:
+    """``(module, instruction)`` → :func:`scope_part` over the optimised HLO modules XLA
+    dumped (``--xla_dump_to``, files ``module_NNNN.<module>.cpu_after_optimizations.txt``)."""
+    import re
+
+    parts: dict[tuple[str, str], str] = {}
+    for f in dump.glob("module_*.cpu_after_optimizations.txt"):
+        module = f.name.split(".", 1)[1].removesuffix(".cpu_after_optimizations.txt")
+        for line in f.read_text().splitlines():
+            m = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = .*op_name=\"([^\"]*)\"", line)
+            if m:
+                parts[(module, m.group(1))] = scope_part(m.group(2))
+    return parts
+
+
+def kind_times(xplane: pathlib.Path, parts: dict[tuple[str, str], str] | None = None) -> dict[str, float]:
+    """Self time (ms) by kind over the CPU threads of a ``jax.profiler`` trace file.
+
+    An XLA thunk (an event with an ``hlo_op`` stat; small ones run on the calling
+    thread) counts by :func:`thunk_kind`, or with `parts` (:func:`hlo_parts`) by the
+    step's part; other events are the executor's waits or the host's (Python, runtime).
+    """
+    import re
+
     import jax
 
     data = jax.profiler.ProfileData.from_file(str(xplane))
-    kinds: dict[str, float] = {k: 0.0 for k, _ in _KINDS}
+    kinds: dict[str, float] = {}
+    waiting = next(pat for k, pat in _KINDS if k.startswith("waiting"))
     for plane in data.planes:
         if plane.name != "/host:CPU":
             continue
         for line in plane.lines:
-            if line.name == "python":  # the interpreter's own line: its calls nest the rest
-                continue
-            evs = [(e.name, e.start_ns, e.duration_ns) for e in line.events
-                   if not e.name.startswith(("ThreadpoolListener", "end: ")) and e.name != "ThunkExecutor::Execute"]  # fmt: skip
-            for name, ns in thunk_self_times(evs).items():
-                kinds[thunk_kind(name)] += ns / 1e6
+            evs = []
+            for e in line.events:
+                if e.name.startswith(("ThreadpoolListener", "end: ")) or e.name == "ThunkExecutor::Execute":
+                    continue
+                st = dict(e.stats)
+                evs.append(((st.get("hlo_module", ""), e.name, "hlo_op" in st), e.start_ns, e.duration_ns))
+            for (module, name, thunk), ns in thunk_self_times(evs).items():
+                if not thunk:
+                    kind = "waiting (executor threads)" if re.search(waiting, name) else "host (Python, runtime)"
+                elif parts is not None:
+                    kind = parts.get((module, name), "other")
+                else:
+                    kind = thunk_kind(name)
+                kinds[kind] = kinds.get(kind, 0.0) + ns / 1e6
     return kinds
 
 
@@ -404,10 +456,10 @@ def _trace(seq_dir: str, sets: list[str], out: pathlib.Path) -> dict:
     """Part 7: a traced second run (the first compiles), self times by kind, ms/frame."""
     import jax
 
-    from jaxloc.compile_cache import enable_compile_cache
     from jaxloc.slam import load_method_config, open_for_method, run_sequence
 
-    enable_compile_cache()
+    # no persistent cache here: the first run compiles, so XLA dumps the optimised
+    # programs that name each thunk's part (main() set --xla_dump_to)
     cfg = load_method_config(ROOT / "configs" / "mds.yaml", sets)
     run_sequence(open_for_method(seq_dir, cfg), cfg)
     out.mkdir(parents=True, exist_ok=True)
@@ -416,7 +468,8 @@ def _trace(seq_dir: str, sets: list[str], out: pathlib.Path) -> dict:
         r = run_sequence(open_for_method(seq_dir, cfg), cfg)
     wall = time.perf_counter() - t0
     pb = max(out.rglob("*.xplane.pb"), key=lambda p: p.stat().st_mtime)
-    kinds = kind_times(pb)
+    kinds = {k: 0.0 for k, _ in _KINDS} | kind_times(pb)
+    by_part = kind_times(pb, hlo_parts(out / "hlo"))
     n = len(r.outputs["is_keyframe"])
     busy = sum(v for k, v in kinds.items() if not k.startswith(("waiting", "host")))
     print(f"trace of {n} frames ({int(r.outputs['is_keyframe'].sum())} keyframes) in {out}: {1000.0 * wall / n:.1f} ms/frame traced, "
@@ -424,7 +477,12 @@ def _trace(seq_dir: str, sets: list[str], out: pathlib.Path) -> dict:
     for k, v in kinds.items():
         share = f"{100.0 * v / busy:5.1f} % of the XLA work" if not k.startswith(("waiting", "host")) else ""
         print(f"  {k:30s} {v / n:8.1f} ms  {share}")
-    return {"frames": n, "traced_ms_per_frame": 1000.0 * wall / n, "self_ms_per_frame": {k: v / n for k, v in kinds.items()}}
+    print("the XLA work by the step's part (its named scopes), per frame:")
+    for k, v in sorted(by_part.items(), key=lambda kv: -kv[1]):
+        if not k.startswith(("waiting", "host")):
+            print(f"  {k:30s} {v / n:8.1f} ms  {100.0 * v / busy:5.1f} %")
+    return {"frames": n, "traced_ms_per_frame": 1000.0 * wall / n, "self_ms_per_frame": {k: v / n for k, v in kinds.items()},
+            "part_ms_per_frame": {k: v / n for k, v in by_part.items()}}  # fmt: skip
 
 
 def _rss(args, cache: pathlib.Path, report: dict) -> None:

@@ -51,3 +51,55 @@ def test_a_traced_convolution_is_read_as_convolutions(mod, tmp_path):
     kinds = mod.kind_times(next(tmp_path.rglob("*.xplane.pb")))
     xla = {k: v for k, v in kinds.items() if not k.startswith(("waiting", "host"))}
     assert max(xla, key=xla.get) == "convolutions" and xla["convolutions"] > 0
+
+
+def test_scope_part_reads_the_steps_named_scopes(mod):
+    assert mod.scope_part("jit(_keyframe_half)/cond/branch_1_fun/keyframe/update/conv_general_dilated") == "keyframe/update"
+    assert mod.scope_part("jit(decide)/tracking/ba/while/body/dot_general") == "tracking/ba"
+    assert mod.scope_part("jit(decide)/encoder/conv_general_dilated") == "encoder"
+    assert mod.scope_part("jit(decide)/tracking/mul") == "tracking"
+    assert mod.scope_part("jit(decide)/update/add") == "other"  # a part outside a stage
+
+
+_SCOPED = """
+import pathlib, sys
+import jax, jax.numpy as jnp
+sys.path.insert(0, sys.argv[2])
+import importlib.util
+spec = importlib.util.spec_from_file_location("b", sys.argv[2] + "/eval/bench_pipeline.py")
+b = importlib.util.module_from_spec(spec); spec.loader.exec_module(b)
+out = pathlib.Path(sys.argv[1])
+
+@jax.jit
+def f(x, w):
+    with jax.named_scope("encoder"):
+        x = x * 0.5 + 0.1
+    with jax.named_scope("keyframe"), jax.named_scope("update"):
+        for _ in range(4):
+            x = jnp.tanh(jax.lax.conv_general_dilated(x, w, (1, 1), "SAME"))
+    return x
+
+x, w = jnp.ones((4, 48, 24, 80)), jnp.full((48, 48, 3, 3), 0.01)
+f(x, w).block_until_ready()
+with jax.profiler.trace(str(out / "trace")):
+    for _ in range(3):
+        f(x, w).block_until_ready()
+parts = b.kind_times(next(out.rglob("*.xplane.pb")), b.hlo_parts(out / "hlo"))
+xla = {k: v for k, v in parts.items() if not k.startswith(("waiting", "host"))}
+print(max(xla, key=xla.get), xla.get("keyframe/update", 0.0) / sum(xla.values()))
+"""
+
+
+def test_the_trace_attributes_thunks_to_the_named_scopes(tmp_path):
+    # XLA reads its dump flag when the backend starts: a fresh process
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "scoped.py"
+    script.write_text(_SCOPED)
+    env = dict(os.environ, XLA_FLAGS=f"--xla_dump_to={tmp_path / 'hlo'} --xla_dump_hlo_as_text", JAXLOC_COMPILE_CACHE="0")
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, str(script), str(tmp_path), str(ROOT)], env=env, capture_output=True, text=True, check=True)
+    part, share = out.stdout.split()
+    assert part == "keyframe/update" and float(share) > 0.8, out.stdout

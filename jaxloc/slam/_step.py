@@ -284,15 +284,17 @@ def _edge_from_identity(pipe: Pipeline, buf: KeyframeBuffer, feats_i, feats_j, s
     source updates from identity flow. Returns ``(grid (1, h, w, 2), first revision,
     last revision)``."""
     add = lambda x: x[None]  # noqa: E731
-    edges = pipe.source.init_edges(
-        jax.tree.map(add, feats_i), jax.tree.map(add, feats_j), jnp.full(1, stereo), jnp.zeros(1, jnp.int32)
-    )
+    with jax.named_scope("correlation"):
+        edges = pipe.source.init_edges(
+            jax.tree.map(add, feats_i), jax.tree.map(add, feats_j), jnp.full(1, stereo), jnp.zeros(1, jnp.int32)
+        )
     h, w = buf.invdepth.shape[1:]
     grid = pixel_grid(h, w, buf.invdepth.dtype)[None]
-    edges, first = pipe.source.update(edges, grid, grid)
-    rev = first
-    for _ in range((pipe.cfg.track_iters if n_iters is None else n_iters) - 1):
-        edges, rev = pipe.source.update(edges, rev.target, rev.target)
+    with jax.named_scope("update"):
+        edges, first = pipe.source.update(edges, grid, grid)
+        rev = first
+        for _ in range((pipe.cfg.track_iters if n_iters is None else n_iters) - 1):
+            edges, rev = pipe.source.update(edges, rev.target, rev.target)
     return grid, first, rev
 
 
@@ -329,7 +331,8 @@ def _track(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
         return jnp.where(jnp.isfinite(uv), uv, grid0)[None]
 
     add = lambda x: x[None]  # noqa: E731
-    edges = pipe.source.init_edges(jax.tree.map(add, _take1(buf.feats, k)), jax.tree.map(add, feats), jnp.zeros(1, bool), one)
+    with jax.named_scope("correlation"):
+        edges = pipe.source.init_edges(jax.tree.map(add, _take1(buf.feats, k)), jax.tree.map(add, feats), jnp.zeros(1, bool), one)
     inv = jnp.stack([buf.invdepth[k], buf.invdepth[k]])
     T_cur, first, ok_all = T_pred, None, jnp.asarray(True)
     coords = target = induced(T_pred)
@@ -339,7 +342,8 @@ def _track(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
     for r in range(cfg.track_rounds):
         c1, tgt = coords, target
         for _ in range(cfg.track_iters):
-            edges, rev = pipe.source.update(edges, c1, tgt)
+            with jax.named_scope("update"):
+                edges, rev = pipe.source.update(edges, c1, tgt)
             first = rev if first is None else first
             c1, tgt = rev.target, rev.target
         conf = rev.confidence
@@ -351,11 +355,12 @@ def _track(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
         if use_prior:
             prior, on = _route_prior(pipe, params, route_c, state.route_align, poses, jnp.array([False, True]), first.confidence.mean())
             prior_on = on[1]
-        problem = ba.make_problem(
-            poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
-            n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0, prior=prior,
-        )  # fmt: skip
-        res = ba.solve(problem, motion_only=True, max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL)
+        with jax.named_scope("ba"):
+            problem = ba.make_problem(
+                poses, inv, pipe.rig.cam, pipe.rig.baseline, one, one + 1, jnp.zeros(1, bool), rev.target, weight,
+                n_fixed=0, free=jnp.array([False, True]), min_invdepth=0.0, prior=prior,
+            )  # fmt: skip
+            res = ba.solve(problem, motion_only=True, max_steps=cfg.track_ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok_r = _ba_ok(res)
         T_cur = _se3_where(ok_r, _unit(_take1(res.poses, 1)), T_cur)
         ok_all = ok_all & ok_r
@@ -442,7 +447,8 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         kept, have, is_act = None, jnp.zeros(E, bool), jnp.ones(E, bool)
         pick = lambda x: x  # noqa: E731
     ii_a, jj_a, st_a = pick(ii), pick(jj), pick(st)
-    edges = pipe.source.init_edges(_take1(buf.feats, ii_a), _take1(buf.feats, jj_a), st_a, ii_a)
+    with jax.named_scope("correlation"):
+        edges = pipe.source.init_edges(_take1(buf.feats, ii_a), _take1(buf.feats, jj_a), st_a, ii_a)
     free = buf.valid & (jnp.arange(K) > 0)  # gauge: the oldest keyframe in the window is held
     if pipe.prior.enabled:  # ... or anchored (the soft gauge, see _route_prior)
         free, anchor = buf.valid, _take1(buf.T_world_cam, 0)
@@ -457,7 +463,8 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
     def body(carry, _):
         T, inv, edges, target, _rev, _ok, _code, _cost, _on = carry
         coords1 = _edge_coords(pipe, T, inv, ii, jj, st)
-        edges, rev_a = pipe.source.update(edges, pick(coords1), target)
+        with jax.named_scope("update"):
+            edges, rev_a = pipe.source.update(edges, pick(coords1), target)
         rev = revise(rev_a)
         w = rev.confidence * edge_on[:, None, None] * _robust_weight(cfg, rev.target, coords1)
         weight = jnp.repeat(w[..., None], 2, axis=-1)
@@ -468,11 +475,12 @@ def _keyframe(pipe: Pipeline, params: MethodParams, route: grp.Route, state: Sta
         prior, on = None, jnp.zeros(K, bool)
         if pipe.prior.enabled:
             prior, on = _route_prior(pipe, params, route, state.route_align, T, free, confidence, anchor)
-        problem = ba.make_problem(
-            T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid, free=free,
-            prior=prior,
-        )  # fmt: skip
-        res = ba.solve(problem, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL)
+        with jax.named_scope("ba"):
+            problem = ba.make_problem(
+                T, inv, pipe.rig.cam, pipe.rig.baseline, ii, jj, st, rev.target, weight, eta_k, n_fixed=0, pose_mask=buf.valid,
+                free=free, prior=prior,
+            )  # fmt: skip
+            res = ba.solve(problem, max_steps=cfg.ba_steps + 1, rtol=_TOL, atol=_TOL)
         ok = _ba_ok(res)
         T = _se3_where(ok, _unit(res.poses), T)
         inv = jnp.where(ok, res.invdepth, inv)
@@ -533,7 +541,8 @@ class Decision(eqx.Module):
 
 def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData) -> Decision:
     """Encode, track against the newest keyframe and decide whether this is a keyframe."""
-    feats = pipe.source.features(frame)
+    with jax.named_scope("encoder"):
+        feats = pipe.source.features(frame)
     # constant velocity between frames, its step bounded by the car's top speed: one bad
     # frame must not turn into a prediction running away at its speed
     dt = jnp.maximum(jnp.asarray(frame.t, state.t_frame.dtype) - state.t_frame, 0.0)
@@ -554,7 +563,8 @@ def decide(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State,
         stalled = (frame.diff_prev < fp.stall_max_diff) & moving & recent & (state.n_frames > 0)
     bad = bad | stalled
 
-    T_track, flow_mag, confidence, track_ok, track_code, track_prior_on = _track(pipe, params, route, state, feats, T_pred)
+    with jax.named_scope("tracking"):
+        T_track, flow_mag, confidence, track_ok, track_code, track_prior_on = _track(pipe, params, route, state, feats, T_pred)
     step_len = jnp.linalg.norm(T_track.translation() - state.T_world_cam.translation())
     too_fast = (step_len > max_step) & (state.n_frames > 0)
     T_track = _se3_where(too_fast, T_pred, T_track)
@@ -611,7 +621,8 @@ class Branch(eqx.Module):
 
 def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
     """The keyframe half: insert, update ⇄ BA over the window, turn check, culling."""
-    return _keyframe(pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence)
+    with jax.named_scope("keyframe"):  # the names label the parts in eval/bench_pipeline.py --profile
+        return _keyframe(pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence)
 
 
 def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
