@@ -354,9 +354,10 @@ def _frame_split(seq_dir: str, sets: list[str]) -> dict:
 
 # Kinds of XLA:CPU thunks, by the instruction names the compiler gives them; the first
 # pattern that matches wins. YNNPACK/XNNPACK/oneDNN fusions hold the convolutions here.
+_WAITING, _HOST = "waiting (executor threads)", "host (Python, runtime)"
 _KINDS = (
-    ("waiting (executor threads)", r"\(wait for completion\)|Await"),
-    ("host (Python, runtime)", r"^\$"),
+    (_WAITING, r"\(wait for completion\)|Await"),
+    (_HOST, r"^\$"),
     ("convolutions", r"^(ynn_fusion|xnn_fusion|onednn|convolution)"),
     ("matrix products", r"^dot"),
     ("gathers and scatters", r"gather|scatter|dynamic-slice|dynamic-update-slice|dynamic_slice|dynamic_update_slice"),
@@ -417,20 +418,14 @@ def hlo_parts(dump: pathlib.Path) -> dict[tuple[str, str], str]:
     return parts
 
 
-def kind_times(xplane: pathlib.Path, parts: dict[tuple[str, str], str] | None = None) -> dict[str, float]:
-    """Self time (ms) by kind over the CPU threads of a ``jax.profiler`` trace file.
-
-    An XLA thunk (an event with an ``hlo_op`` stat; small ones run on the calling
-    thread) counts by :func:`thunk_kind`, or with `parts` (:func:`hlo_parts`) by the
-    step's part; other events are the executor's waits or the host's (Python, runtime).
-    """
-    import re
-
+def trace_self_times(xplane: pathlib.Path) -> dict[tuple[str, str, bool], int]:
+    """Self time (ns) of every ``(module, event name, is an XLA thunk)`` over the CPU
+    threads of a ``jax.profiler`` trace file. A thunk is an event with an ``hlo_op``
+    stat; small ones run on the calling thread."""
     import jax
 
     data = jax.profiler.ProfileData.from_file(str(xplane))
-    kinds: dict[str, float] = {}
-    waiting = next(pat for k, pat in _KINDS if k.startswith("waiting"))
+    total: dict[tuple[str, str, bool], int] = {}
     for plane in data.planes:
         if plane.name != "/host:CPU":
             continue
@@ -441,14 +436,24 @@ def kind_times(xplane: pathlib.Path, parts: dict[tuple[str, str], str] | None = 
                     continue
                 st = dict(e.stats)
                 evs.append(((st.get("hlo_module", ""), e.name, "hlo_op" in st), e.start_ns, e.duration_ns))
-            for (module, name, thunk), ns in thunk_self_times(evs).items():
-                if not thunk:
-                    kind = "waiting (executor threads)" if re.search(waiting, name) else "host (Python, runtime)"
-                elif parts is not None:
-                    kind = parts.get((module, name), "other")
-                else:
-                    kind = thunk_kind(name)
-                kinds[kind] = kinds.get(kind, 0.0) + ns / 1e6
+            for key, ns in thunk_self_times(evs).items():
+                total[key] = total.get(key, 0) + ns
+    return total
+
+
+def kind_times(self_times: dict[tuple[str, str, bool], int], parts: dict[tuple[str, str], str] | None = None) -> dict[str, float]:
+    """:func:`trace_self_times` summed (ms) by kind: an XLA thunk by :func:`thunk_kind`,
+    or with `parts` (:func:`hlo_parts`) by the step's part; any other event is the
+    executor's waiting or the host's time."""
+    kinds: dict[str, float] = {}
+    for (module, name, thunk), ns in self_times.items():
+        if not thunk:
+            kind = _WAITING if thunk_kind(name) == _WAITING else _HOST
+        elif parts is not None:
+            kind = parts.get((module, name), "other")
+        else:
+            kind = thunk_kind(name)
+        kinds[kind] = kinds.get(kind, 0.0) + ns / 1e6
     return kinds
 
 
@@ -468,18 +473,19 @@ def _trace(seq_dir: str, sets: list[str], out: pathlib.Path) -> dict:
         r = run_sequence(open_for_method(seq_dir, cfg), cfg)
     wall = time.perf_counter() - t0
     pb = max(out.rglob("*.xplane.pb"), key=lambda p: p.stat().st_mtime)
-    kinds = {k: 0.0 for k, _ in _KINDS} | kind_times(pb)
-    by_part = kind_times(pb, hlo_parts(out / "hlo"))
+    self_times = trace_self_times(pb)
+    kinds = {k: 0.0 for k, _ in _KINDS} | kind_times(self_times)
+    by_part = kind_times(self_times, hlo_parts(out / "hlo"))
     n = len(r.outputs["is_keyframe"])
-    busy = sum(v for k, v in kinds.items() if not k.startswith(("waiting", "host")))
+    busy = sum(v for k, v in kinds.items() if k not in (_WAITING, _HOST))
     print(f"trace of {n} frames ({int(r.outputs['is_keyframe'].sum())} keyframes) in {out}: {1000.0 * wall / n:.1f} ms/frame traced, "
           f"{r.ms_per_frame:.1f} as the run reports it; self time per frame, summed over threads:")  # fmt: skip
     for k, v in kinds.items():
-        share = f"{100.0 * v / busy:5.1f} % of the XLA work" if not k.startswith(("waiting", "host")) else ""
+        share = f"{100.0 * v / busy:5.1f} % of the XLA work" if k not in (_WAITING, _HOST) else ""
         print(f"  {k:30s} {v / n:8.1f} ms  {share}")
     print("the XLA work by the step's part (its named scopes), per frame:")
     for k, v in sorted(by_part.items(), key=lambda kv: -kv[1]):
-        if not k.startswith(("waiting", "host")):
+        if k not in (_WAITING, _HOST):
             print(f"  {k:30s} {v / n:8.1f} ms  {100.0 * v / busy:5.1f} %")
     return {"frames": n, "traced_ms_per_frame": 1000.0 * wall / n, "self_ms_per_frame": {k: v / n for k, v in kinds.items()},
             "part_ms_per_frame": {k: v / n for k, v in by_part.items()}}  # fmt: skip

@@ -2,22 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
 
 import jax
 import jax.numpy as jnp
 import pytest
 
+from repo_scripts import load_script
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def mod():
-    spec = importlib.util.spec_from_file_location("bench_pipeline", ROOT / "eval/bench_pipeline.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return load_script("eval/bench_pipeline.py")
 
 
 def test_self_time_is_the_duration_less_the_nested_events(mod):
@@ -48,7 +46,7 @@ def test_a_traced_convolution_is_read_as_convolutions(mod, tmp_path):
     with jax.profiler.trace(str(tmp_path)):
         for _ in range(5):
             f(x, w).block_until_ready()
-    kinds = mod.kind_times(next(tmp_path.rglob("*.xplane.pb")))
+    kinds = mod.kind_times(mod.trace_self_times(next(tmp_path.rglob("*.xplane.pb"))))
     xla = {k: v for k, v in kinds.items() if not k.startswith(("waiting", "host"))}
     assert max(xla, key=xla.get) == "convolutions" and xla["convolutions"] > 0
 
@@ -64,10 +62,9 @@ def test_scope_part_reads_the_steps_named_scopes(mod):
 _SCOPED = """
 import pathlib, sys
 import jax, jax.numpy as jnp
-sys.path.insert(0, sys.argv[2])
-import importlib.util
-spec = importlib.util.spec_from_file_location("b", sys.argv[2] + "/eval/bench_pipeline.py")
-b = importlib.util.module_from_spec(spec); spec.loader.exec_module(b)
+sys.path.insert(0, sys.argv[2] + "/tests")
+from repo_scripts import load_script
+b = load_script("eval/bench_pipeline.py")
 out = pathlib.Path(sys.argv[1])
 
 @jax.jit
@@ -84,7 +81,7 @@ f(x, w).block_until_ready()
 with jax.profiler.trace(str(out / "trace")):
     for _ in range(3):
         f(x, w).block_until_ready()
-parts = b.kind_times(next(out.rglob("*.xplane.pb")), b.hlo_parts(out / "hlo"))
+parts = b.kind_times(b.trace_self_times(next(out.rglob("*.xplane.pb"))), b.hlo_parts(out / "hlo"))
 xla = {k: v for k, v in parts.items() if not k.startswith(("waiting", "host"))}
 print(max(xla, key=xla.get), xla.get("keyframe/update", 0.0) / sum(xla.values()))
 """

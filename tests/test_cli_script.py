@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import errno
-import importlib.util
 import pathlib
 
 import pytest
 
 from jaxloc.cli import EXIT_INTERRUPTED, EXIT_USAGE, Parser, script
 from jaxloc.errors import JaxlocError
+from repo_scripts import load_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # every script with its own argument parser (run_suite.py and train_flow.py hand their
@@ -20,13 +20,6 @@ SCRIPTS = sorted(
     for p in (ROOT / d).glob("*.py")
     if p.name not in ("run_suite.py", "train_flow.py")
 )
-
-
-def _load(rel: str):
-    spec = importlib.util.spec_from_file_location(pathlib.Path(rel).stem, ROOT / rel)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_script_maps_each_known_failure_to_one_line_and_its_code(capsys):
@@ -70,7 +63,7 @@ def test_parser_usage_error_is_one_line(capsys):
 def test_every_script_answers_bad_usage_with_one_line(rel, capsys):
     """An unknown flag to any script: one line in the project's form, exit 2 (plain
     argparse prints the usage block above the error)."""
-    mod = _load(rel)
+    mod = load_script(rel)
     with pytest.raises(SystemExit) as e:
         mod.main(["--not-a-flag-of-any-script"])
     assert e.value.code == EXIT_USAGE

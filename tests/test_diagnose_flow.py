@@ -3,7 +3,6 @@ against closed forms, and the whole report on a rendered sequence with exact dep
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
 import re
 import shutil
@@ -16,16 +15,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eval_scene import N, write_scene
+from repo_scripts import load_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def mod():
-    spec = importlib.util.spec_from_file_location("diagnose_flow", ROOT / "eval/diagnose_flow.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return load_script("eval/diagnose_flow.py")
 
 
 def _grid(mod, h=6, w=10):

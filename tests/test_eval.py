@@ -15,6 +15,7 @@ import pytest
 from jaxloc.cli.main import main
 from jaxloc.data import read_kitti_poses, read_tum
 from jaxloc.evaluate import read_results_csv, table_one, table_two, write_results_csv
+from repo_scripts import load_script
 
 from eval_scene import H, W, N, write_scene
 
@@ -297,13 +298,10 @@ def test_diagnose_grp_curvature_and_report(evaluated, capsys):
     radius, the curvature over an 8 m baseline is 0 on the straight, 1/15 on the arc;
     on an evaluated folder it reports every sequence, and a missing run is a one-line
     error with exit code 2."""
-    import importlib.util
     import subprocess
     import sys
 
-    spec = importlib.util.spec_from_file_location("diagnose_grp", ROOT / "eval/diagnose_grp.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("eval/diagnose_grp.py")
     R = 15.0
     straight = np.stack([np.zeros(41), np.linspace(0.0, 20.0, 41)], -1)
     v = np.linspace(0.0, 30.0, 121)[1:] / R
@@ -337,11 +335,8 @@ def test_repeats_rows_folders_and_medians(scene, evaluated, tmp_path, capsys):
     fmt = lambda v: f"{v:.3f}" if v < 1 else f"{v:.2f}"  # noqa: E731
     assert f"| {fmt(np.median(ates))} [{fmt(min(ates))}–{fmt(max(ates))}] |" in md
     # eval/diagnose_grp.py reads repeats too: repeat 2 starts at the sequence's frame 2
-    import importlib.util
 
-    spec = importlib.util.spec_from_file_location("diagnose_grp", ROOT / "eval/diagnose_grp.py")
-    diag = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(diag)
+    diag = load_script("eval/diagnose_grp.py")
     capsys.readouterr()
     assert diag.main([str(out)]) == 0
     capsys.readouterr()
@@ -357,14 +352,11 @@ def test_diagnose_rest_reports_growth_and_the_oracle(scene, evaluated, capsys):
     """eval/diagnose_rest.py: on a drive that never stops, zeroing the motion at rest
     changes nothing (the oracle's ATE is the run's), the growth report covers every frame
     with 8 before it, and a missing run is a one-line error with exit code 2."""
-    import importlib.util
     import re
     import subprocess
     import sys
 
-    spec = importlib.util.spec_from_file_location("diagnose_rest", ROOT / "eval/diagnose_rest.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("eval/diagnose_rest.py")
     run = next(r for r in read_results_csv(evaluated / "results.csv") if (r["method"], r["threshold"]) == ("MDS", 0.6))
     assert mod.main(["--oracle", str(evaluated), pathlib.Path(run["run_dir"]).name]) == 0
     out = capsys.readouterr().out
