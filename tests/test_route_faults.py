@@ -91,18 +91,53 @@ ROUTES = {
 }
 
 
-def make_world():
-    """(rig, drifting source, frames, ground truth) of the 4 s drive."""
+class UnderTurningOracle(slam.CorrespondenceSource):
+    """The oracle's correspondences for a trajectory `poses` (N, 7) looked up by frame
+    time: one that turns by a fraction of every true turn (a VO that falls short of the
+    flows of a bend) and is otherwise exact."""
+
+    oracle: slam.OracleSource
+    poses: jax.Array
+    fps: float = eqx.field(static=True)
+
+    def features(self, frame):
+        f = self.oracle.features(frame)
+        k = jnp.clip(jnp.round(frame.t * self.fps).astype(jnp.int32), 0, self.poses.shape[0] - 1)
+        return eqx.tree_at(lambda x: x.gt_pose, f, self.poses[k].astype(f.gt_pose.dtype))
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        return self.oracle.init_edges(feats_i, feats_j, is_stereo, ii)
+
+    def update(self, edges, coords1, target):
+        return self.oracle.update(edges, coords1, target)
+
+
+def _under_turned(poses, gain):
+    """`poses` with each frame-to-frame yaw scaled by `gain`, the motions kept."""
+    out = [poses[0]]
+    for a, b in zip(poses[:-1], poses[1:]):
+        dpsi = float(g.ground_heading(b)) - float(g.ground_heading(a))
+        out.append(out[-1] @ jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_y_radians(gain * dpsi), (a.inverse() @ b).translation()))
+    return out
+
+
+def make_world(n=N, under_turn=None):
+    """(rig, source, frames, ground truth) of the drive's first `n` frames; the source
+    drifts in yaw at DRIFT, or with `under_turn` turns by that fraction of every turn."""
     rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
     rf = rig.downsampled(8)
-    poses = drive(N, FPS)
+    poses = drive(n, FPS)
     inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
-    left, right = textures(N, H, W)
+    left, right = textures(n, H, W)
     frames = slam.FrameData(
-        left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(N, dtype=jnp.float32) / FPS,
-        present=jnp.ones(N, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
+        left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(n, dtype=jnp.float32) / FPS,
+        present=jnp.ones(n, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
     )  # fmt: skip
-    source = DriftingOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), DRIFT)
+    oracle = slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32))
+    if under_turn is None:
+        source = DriftingOracle(oracle, DRIFT)
+    else:
+        source = UnderTurningOracle(oracle, jnp.stack([T.wxyz_xyz for T in _under_turned(poses, under_turn)]), FPS)
     gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
     return rig, source, frames, gt
 
@@ -118,7 +153,7 @@ def _run(world, cfg, route):
     params = cfg.to_params()
     state = slam.init_state(pipe, jax.tree.map(lambda x: x[0], frames))
     outs = []
-    for a in range(0, N, CHUNK):
+    for a in range(0, frames.t.shape[0], CHUNK):
         state, o = slam.run_frames(pipe, params, route, state, jax.tree.map(lambda x: x[a : a + CHUNK], frames))
         outs.append(slam.outputs_to_numpy(o))
     o = {k: np.concatenate([x[k] for x in outs]) for k in outs[0]}
@@ -152,7 +187,7 @@ SHIFT_XFAIL = pytest.mark.xfail(
     strict=True,
     reason="a route shifted 5 m in the world (not across its own track) is a 5 m cross-track error only after "
     "the turn, where the start's lane offset no longer explains it; before the gate trips the prior costs "
-    "+9..14 % ATE here (the online alignment, which could learn the shift, follows the VO's drift instead)",
+    "+35 % ATE here (the online alignment, which could learn the shift, follows the VO's drift instead)",
 )
 
 
@@ -166,3 +201,43 @@ def test_a_wrong_route_does_no_harm(world, mds_ate, fault):
     if fault in ("wrong_branch", "ends_halfway", "other_city"):
         # the prior's state is visible: switched off where the route stops fitting
         assert off.any() and not o["prior_on"][-8:].any()
+
+
+# The whole bend and 22 m of straight after it (8 s), a VO that turns 85 % of every turn:
+# it leaves the 90° bend 13.5° off, more than the off-route heading gate's 10°.
+UNDER_N, UNDER_GAIN = 128, 0.85
+
+
+@pytest.fixture(scope="module")
+def under_world():
+    return make_world(UNDER_N, under_turn=UNDER_GAIN)
+
+
+@pytest.fixture(scope="module")
+def under_mds_ate(under_world):
+    return _run(under_world, MDS, grp.empty_route())[0]
+
+
+def test_the_prior_takes_out_a_vo_short_of_the_bend(under_world, under_mds_ate):
+    err, o = _run(under_world, RP_H, _route("right"))
+    after = np.arange(UNDER_N) / FPS * 8.0 > 15.0 + 6.0 * math.pi + 2.0  # 2 m past the bend's end
+    kf = after & o["is_keyframe"].astype(bool)
+    print(f"MDS {under_mds_ate:.3f} m, MDS+RP+H {err:.3f} m; prior on at {o['prior_on'][kf].mean():.0%} of the keyframes after the bend")
+    assert err < 0.5 * under_mds_ate
+    # alone the VO leaves the bend 13.5° off, beyond the 10° off-route gate; with the
+    # prior the gate never trips, and every keyframe after the bend is held to the road
+    assert kf.sum() >= 8 and o["prior_on"][kf].all()
+
+
+UNDER_BRANCH_XFAIL = pytest.mark.xfail(
+    strict=True,
+    reason="a route straight on where an under-turning VO turns: until the gate trips the prior holds the start "
+    "of the bend to the straight route, +12 % ATE here (the same without the turn allowance)",
+)
+
+
+@pytest.mark.parametrize("fault", ["shifted_5m", "other_city", pytest.param("wrong_branch", marks=UNDER_BRANCH_XFAIL)])
+def test_a_wrong_route_does_no_harm_to_a_vo_short_of_the_bend(under_world, under_mds_ate, fault):
+    err, _ = _run(under_world, RP_H, _route(fault))
+    print(f"{fault}: MDS {under_mds_ate:.3f} m, MDS+RP+H {err:.3f} m")
+    assert err <= 1.05 * under_mds_ate

@@ -145,3 +145,66 @@ def test_route_prior_config_is_checked():
     for key, bad in (("robust", "l2"), ("align_points", 7), ("sigma_lateral_m", 0.0)):
         with pytest.raises(ValueError, match=key):
             RoutePriorConfig(**{key: bad})
+
+
+def test_turn_allowance_is_the_closed_form():
+    """On a straight there is no heading allowance; on the straight after a bend it is
+    `turn_drift` × the bend's angle while the bend is within `turn_memory_m` behind, and
+    nothing after; inside a bend of radius R (spread a/R over ±`sigma_along_m` = a) it is
+    scaled by σ² / (σ² + (a/R)²)."""
+    route, _ = _l_route()  # the bend at s ≈ 120 m, smoothed over a few metres
+    sig, a, f, mem = float(P.sigma_heading_rad), float(P.sigma_along_m), float(P.turn_drift), float(P.turn_memory_m)
+    fix = grp.route_fix(P, route, jnp.array([1.75, 40.0]), 0.0)  # northbound, 80 m before the bend
+    np.testing.assert_allclose(float(fix.heading_allowance), 0.0, atol=1e-6)
+    fix = grp.route_fix(P, route, jnp.array([15.0, 118.25]), math.pi / 2)  # eastbound, 15 m after it
+    np.testing.assert_allclose(float(fix.heading_allowance), f * math.pi / 2, rtol=1e-3)
+    fix = grp.route_fix(P, route, jnp.array([mem + 20.0, 118.25]), math.pi / 2)  # the bend out of memory
+    np.testing.assert_allclose(float(fix.heading_allowance), 0.0, atol=1e-6)
+
+    R = 30.0  # a right turn of 180° on a circle
+    ang = np.linspace(0.0, np.pi, 400)
+    circle = grp.prepare_route(np.stack([R - R * np.cos(ang), R * np.sin(ang)], 1), 0.25, 0.0)
+    for q in (1.6, 2.4):  # more than turn_memory_m = 30 m into the bend: a turn of mem / R behind
+        c = np.array([R - R * np.cos(q), R * np.sin(q)])
+        fix = grp.route_fix(P, circle, jnp.asarray(c, jnp.float32), q)
+        fade = sig**2 / (sig**2 + (a / R) ** 2)
+        np.testing.assert_allclose(float(fix.heading_allowance), f * mem / R * fade, rtol=5e-3)
+
+    # the gate and the robust loss read the error beyond the allowance
+    fix = grp.route_fix(P, route, jnp.array([15.0, 118.25]), math.pi / 2 - math.radians(12.0))
+    np.testing.assert_allclose(float(fix.heading_error), -math.radians(12.0), atol=1e-4)
+    np.testing.assert_allclose(float(grp.heading_excess(P, fix)), max(math.radians(12.0) - f * math.pi / 2, 0.0) / sig, atol=1e-4)
+    assert not bool(grp.off_route_heading(P, fix))  # 12° < 10° + 18° after a 90° bend
+    fix = grp.route_fix(P, route, jnp.array([1.75, 40.0]), math.radians(12.0))
+    np.testing.assert_allclose(float(grp.heading_excess(P, fix)), math.radians(12.0) / sig, rtol=1e-4)
+    assert bool(grp.off_route_heading(P, fix))  # on a long straight 12° is off this road
+
+
+def test_route_prior_weights_are_the_robust_weights_once():
+    """The BA's route prior (the step's `_route_prior`): the heading residual's weight is
+    √(Cauchy weight of the heading error beyond the allowance) / its σ, the cross-track
+    one √(Cauchy of the cross-track error × Cauchy of the whole heading error) / σ_lat."""
+    from jaxloc import slam
+    from jaxloc.geometry import Pinhole, StereoRig
+    from jaxloc.slam._step import _route_prior
+
+    cfg = slam.MethodConfig(source="oracle", height=64, width=192, route_prior=RoutePriorConfig(enabled=True))
+    rig = StereoRig(Pinhole(160.0, 160.0, 95.5, 31.5), 0.24, 64, 192)
+    pipe = slam.make_pipeline(cfg, rig, source=slam.OracleSource(rig=rig.downsampled(8), eta=jnp.asarray(1e-3, jnp.float32)))
+    params = cfg.to_params()
+    route, _ = _l_route()
+    align = grp.alignment_init(64, 2.0)
+    # three poses: on the northbound straight 6° and 0.8 m off; 15 m after the bend 14°
+    # and 1.5 m off (inside the gate widened by the bend); northbound 14° off (outside it)
+    poses = [(0.8, 40.0, math.radians(6.0)), (15.0, 118.5, math.pi / 2 + math.radians(14.0)), (0.0, 60.0, math.radians(14.0))]
+    T = jaxlie.SE3(jnp.stack([_pose(*q).wxyz_xyz for q in poses]))
+    prior, on = _route_prior(pipe, params, route, align, T, jnp.ones(3, bool), jnp.asarray(1.0))
+    np.testing.assert_array_equal(np.asarray(on), [True, True, False])
+    rp = params.route_prior
+    cauchy = lambda e: 1.0 / (1.0 + (e / float(rp.robust_scale)) ** 2)  # noqa: E731
+    sig, sig_lat, allow = float(rp.sigma_heading_rad), float(rp.sigma_lateral_m), float(rp.turn_drift) * math.pi / 2
+    for k, (e_head, e_lat, allowance) in enumerate(((math.radians(6.0), 0.8, 0.0), (math.radians(14.0), 1.5, allow))):
+        head = cauchy(max(e_head - allowance, 0.0) / sig)
+        np.testing.assert_allclose(float(prior.w_heading[k]), math.sqrt(head) / sig, rtol=2e-3)
+        np.testing.assert_allclose(float(prior.w_lateral[k]), math.sqrt(cauchy(e_head / sig) * cauchy(e_lat / sig_lat)) / sig_lat, rtol=2e-3)
+    assert float(prior.w_heading[2]) == 0.0 and float(prior.w_lateral[2]) == 0.0

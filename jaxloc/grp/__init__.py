@@ -74,6 +74,8 @@ from jaxloc.grp._online import (
     alignment_init as alignment_init,
     alignment_update as alignment_update,
     confidence_scale as confidence_scale,
+    heading_excess as heading_excess,
+    off_route_heading as off_route_heading,
     route_fix as route_fix,
 )
 from jaxloc.grp._projection import LocalProjection as LocalProjection, geodesic_distance_m as geodesic_distance_m

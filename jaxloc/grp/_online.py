@@ -33,11 +33,11 @@ from jaxloc.config import build_params, param_field, static_field
 from jaxloc.geometry import ground_heading, ground_right, ground_xy, wrap_angle
 from jaxloc.grp._align import GroundAlignment, align_route
 from jaxloc.grp._match import foot_point
-from jaxloc.grp._route import Route
+from jaxloc.grp._route import Route, route_at
 
 __all__ = [
     "RoutePriorConfig", "RoutePriorParams", "RouteFix", "route_fix", "RouteAlignment", "alignment_init",
-    "aligned_route", "alignment_update", "confidence_scale",
+    "aligned_route", "alignment_update", "confidence_scale", "off_route_heading", "heading_excess",
 ]  # fmt: skip
 
 # Gauss-Newton iterations of the alignment fit per keyframe: each re-matches the history
@@ -72,6 +72,9 @@ class RoutePriorParams(eqx.Module):
     align_effective_points: Float[Array, ""]
     off_route_m: Float[Array, ""]
     off_route_heading_rad: Float[Array, ""]
+    sigma_along_m: Float[Array, ""]
+    turn_drift: Float[Array, ""]
+    turn_memory_m: Float[Array, ""]
     anchor_sigma_lateral_m: Float[Array, ""]
     anchor_sigma_yaw_rad: Float[Array, ""]
 
@@ -116,6 +119,20 @@ class RoutePriorConfig:
       (after the lane offset) or heading error exceeds these, or that matches no route
       point, is an outlier; when most of the newest keyframes are, the car has left the
       route and the prior is off until they all fit again.
+    - `turn_drift`, `turn_memory_m`, `sigma_along_m`: a VO comes out of a bend with a
+      heading error in proportion to the bend (the learned one falls short of large
+      flows by 10–20 %, docs/results.md, "Where the correspondences lose"). For
+      `turn_memory_m` after a bend, heading errors up to `turn_drift` × the route's
+      heading change over that distance are expected of a car that is on the route
+      (:class:`RouteFix`'s `heading_allowance`): they widen the off-route heading gate
+      by as much, and the robust loss weighs only the part of a heading error beyond
+      them, so the prior takes the error out instead of giving up on the road. Inside
+      the bend the allowance is not credited: there the car may be `sigma_along_m`
+      along the road from its match (the route does not observe it), so the route
+      heading it truly has is uncertain by half the heading change over ±`sigma_along_m`
+      (the spread s), and the allowance is scaled by ``σ² / (σ² + s²)``, σ =
+      `sigma_heading_deg`: a route drawn a few metres off through a bend reads as a
+      heading error there, and crediting it would keep the prior pulling on it.
     - `anchor_sigma_lateral_m`, `anchor_sigma_yaw_deg`: the window's oldest keyframe is
       not held but anchored (:class:`jaxloc.ba.RoutePrior`): per keyframe BA it may move
       across the track and turn by about these while the route holds it; along the
@@ -144,6 +161,9 @@ class RoutePriorConfig:
     align_effective_points: float = param_field(4.0)
     off_route_m: float = param_field(5.0)
     off_route_heading_deg: float = param_field(10.0, name="off_route_heading_rad", convert=math.radians)
+    sigma_along_m: float = param_field(2.0)
+    turn_drift: float = param_field(0.2)
+    turn_memory_m: float = param_field(30.0)
     anchor_sigma_lateral_m: float = param_field(0.1)
     anchor_sigma_yaw_deg: float = param_field(0.5, name="anchor_sigma_yaw_rad", convert=math.radians)
 
@@ -158,8 +178,9 @@ class RoutePriorConfig:
                      "anchor_sigma_lateral_m", "anchor_sigma_yaw_deg"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.low_confidence_gain < 0.0 or self.end_margin_m < 0.0:
-            raise ValueError("low_confidence_gain and end_margin_m must be >= 0")
+        for name in ("low_confidence_gain", "end_margin_m", "sigma_along_m", "turn_drift", "turn_memory_m"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     def to_params(self, dtype=jnp.float32) -> RoutePriorParams:
         return build_params(self, RoutePriorParams, dtype)
@@ -177,9 +198,12 @@ class RouteFix(eqx.Module):
     **Fields:** `foot` (2,) the foot point on the route (world x, z); `heading` () the
     route heading there (rad); `s` () its arc length (m); `lateral` () the pose's signed
     offset from it, positive to the right of the route direction (m); `heading_error`
-    () pose heading minus route heading, wrapped (rad); `found` () a route point within
-    the heading and distance gates exists; `at_end` () the foot point is within the end
-    margin of the route's last point (the car may have run off it).
+    () pose heading minus route heading, wrapped (rad); `heading_allowance` () the
+    heading error expected of a car on the route after the bend behind it, `turn_drift`
+    × the route's heading change over the last `turn_memory_m` (rad), not credited
+    inside a bend (see :class:`RoutePriorConfig`); `found` () a route point within the heading and distance
+    gates exists; `at_end` () the foot point is within the end margin of the route's
+    last point (the car may have run off it).
     """
 
     foot: Float[Array, "2"]
@@ -187,8 +211,21 @@ class RouteFix(eqx.Module):
     s: Float[Array, ""]
     lateral: Float[Array, ""]
     heading_error: Float[Array, ""]
+    heading_allowance: Float[Array, ""]
     found: Bool[Array, ""]
     at_end: Bool[Array, ""]
+
+
+def off_route_heading(params: RoutePriorParams, fix: RouteFix) -> Bool[Array, "*batch"]:
+    """The pose's heading says it is not on this road: its error exceeds
+    `off_route_heading_rad` widened by the bend behind it (`heading_allowance`)."""
+    return jnp.abs(fix.heading_error) > params.off_route_heading_rad + fix.heading_allowance
+
+
+def heading_excess(params: RoutePriorParams, fix: RouteFix) -> Float[Array, "*batch"]:
+    """The heading error beyond what the bend behind explains, in units of
+    `sigma_heading_rad`: what the robust loss weighs (zero within `heading_allowance`)."""
+    return jnp.maximum(jnp.abs(fix.heading_error) - fix.heading_allowance, 0.0) / params.sigma_heading_rad
 
 
 def route_fix(
@@ -206,12 +243,22 @@ def route_fix(
     found = jnp.any(cand) & (d2[i] <= params.gate_distance_m**2) & (route.count >= 2)
     last = jnp.maximum(route.count - 1, 0)
     s, foot, psi_s, lateral = foot_point(route, p, i)
+    psi_at = lambda d: route_at(route, s + d)[1]  # noqa: E731 (unwrapped: differences are turns)
+    spread = 0.5 * jnp.abs(psi_at(params.sigma_along_m) - psi_at(-params.sigma_along_m))
+    # in the bend itself the along-track uncertainty (the spread) explains a heading
+    # error as well as the VO's drift does; crediting the drift there would keep the
+    # prior on a route drawn a few metres off (tests/test_route_faults.py, the route
+    # shifted 5 m: ATE 0.43 m faded, 1.08 m unfaded, 0.32 m without the route), so it
+    # fades in as the route straightens
+    fade = params.sigma_heading_rad**2 / (params.sigma_heading_rad**2 + spread**2)
+    allowance = params.turn_drift * jnp.abs(psi_s - psi_at(-params.turn_memory_m)) * fade
     return RouteFix(
         foot=foot,
         heading=psi_s,
         s=s,
         lateral=lateral,
         heading_error=wrap_angle(heading - psi_s),
+        heading_allowance=allowance,
         found=found,
         at_end=s >= route.s[last] - params.end_margin_m,
     )
@@ -376,7 +423,7 @@ def alignment_update(params: RoutePriorParams, route: Route, state: RouteAlignme
     def judge(st):
         fix = route_fix(params, aligned_route(route, st), p, psi)
         e = fix.lateral - st.offset
-        bad = ~fix.found | fix.at_end | (jnp.abs(e) > params.off_route_m) | (jnp.abs(fix.heading_error) > params.off_route_heading_rad)
+        bad = ~fix.found | fix.at_end | (jnp.abs(e) > params.off_route_m) | off_route_heading(params, fix)
         return bad, jnp.where(fix.found, e, 0.0)
 
     first = state.count == 0

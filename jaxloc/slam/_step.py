@@ -229,18 +229,21 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     fix = jax.vmap(lambda p, h: grp.route_fix(rp, route, p, h))(ground_xy(T), ground_heading(T))
     right = ground_right(fix.heading)
     e_lat = (fix.lateral - align.offset) / rp.sigma_lateral_m
-    e_head = fix.heading_error / rp.sigma_heading_rad
     info = grp.confidence_scale(rp, confidence, params.heuristics.confidence_low, params.heuristics.confidence_high)
     on = fix.found & ~fix.at_end & align.on_route & jnp.asarray(free) & (route.count >= 2)
-    on = on & (jnp.abs(fix.heading_error) <= rp.off_route_heading_rad)  # this pose is off the road now
+    on = on & ~grp.off_route_heading(rp, fix)  # this pose is off the road now
 
+    # the heading residual's robust weight reads only the error beyond what the bend
+    # behind explains (the VO's turn drift is what the prior is there to take out)
+    w_head = ba.robust_weight(grp.heading_excess(rp, fix), rp.robust_scale, pipe.prior.robust)
     # a pose whose heading disagrees with the route's is not on this road (yet): its
     # cross-track residual would pull it along its own track, so it is weighted by the
-    # heading's robust weight too
-    agree = ba.robust_weight(e_head, rp.robust_scale, pipe.prior.robust)
+    # robust weight of the whole heading error too (a route shifted across a bend reads
+    # as a heading error there, and would otherwise drag the window sideways)
+    agree = ba.robust_weight(fix.heading_error / rp.sigma_heading_rad, rp.robust_scale, pipe.prior.robust)
 
-    def weight(e, sigma):
-        return jnp.where(on, jnp.sqrt(info * agree * ba.robust_weight(e, rp.robust_scale, pipe.prior.robust)) / sigma, 0.0)
+    def weight(w_irls, sigma):
+        return jnp.where(on, jnp.sqrt(info * w_irls) / sigma, 0.0)
 
     tangent = ground_forward(fix.heading)
     held = jnp.array([1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_M, 1 / _HELD_RAD, 1 / _HELD_RAD, 1 / _HELD_RAD], T.wxyz_xyz.dtype)
@@ -249,8 +252,9 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
         loose = held.at[0].set(1 / rp.anchor_sigma_lateral_m).at[4].set(1 / rp.anchor_sigma_yaw_rad)
         w_anchor = jnp.zeros((T.wxyz_xyz.shape[0], 6), held.dtype).at[0].set(jnp.where(on[0], loose, held))
         anchor = jaxlie.SE3(jnp.broadcast_to(anchor.wxyz_xyz, T.wxyz_xyz.shape))
+    w_lat = agree * ba.robust_weight(e_lat, rp.robust_scale, pipe.prior.robust)
     prior = ba.make_route_prior(
-        fix.foot + align.offset[..., None] * right, tangent, weight(e_lat, rp.sigma_lateral_m), weight(e_head, rp.sigma_heading_rad),
+        fix.foot + align.offset[..., None] * right, tangent, weight(w_lat, rp.sigma_lateral_m), weight(w_head, rp.sigma_heading_rad),
         anchor, w_anchor,
     )  # fmt: skip
     return prior, on
