@@ -128,7 +128,12 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
     readme = (root / "README.md").read_text()
     for csv_name, method, label in (
         ("kitti_clip_default_real_ms_repeats5.csv", "MDS", "MDS, learned, 96×320"),
-        ("kitti_clip_default_real_ms_repeats5.csv", "MDS+RP", "MDS+RP, learned, 96×320"),
+        ("kitti_clip_default_real_ms_repeats5.csv", "MDS+RP", "MDS+RP, learned, 96×320, before the turn allowance"),
+        (
+            "kitti_clip_route_prior_turn_allowance_repeats5.csv",
+            "MDS+RP",
+            "MDS+RP, learned, 96×320 (with the turn allowance; rows: `docs/results/kitti_clip_route_prior_turn_allowance_repeats5.csv`)",
+        ),
         ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 (`--set height=192 --set width=640`)"),
     ):
         rows = [r for r in read_results_csv(root / "docs" / "results" / csv_name) if r["sequence"] != "kitti_stalled"]
@@ -229,10 +234,11 @@ def test_routed_suite_medians_come_from_the_committed_runs():
 
 
 def test_rest_hold_table_comes_from_the_committed_runs():
-    """The routed suite's Table I with the rest hold (README and docs/results.md): MDS and
-    MDS+CGRP+H from the routed suite's repeats, MDS+RP+H (with the hold) and MDS+hold
-    from their own five repeats, both improvement rows; and the configs that made them
-    are the shipped files."""
+    """The routed suite's Table I with the rest hold (docs/results.md; README keeps its
+    MDS, MDS+CGRP+H and MDS+hold rows): MDS and MDS+CGRP+H from the routed suite's
+    repeats, MDS+RP+H (with the hold, before the turn allowance) and MDS+hold from their
+    own five repeats, both improvement rows; and the configs that made them are the
+    shipped files."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -247,14 +253,43 @@ def test_rest_hold_table_comes_from_the_committed_runs():
     old = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
     rows = [r for r in old if r["method"] in ("MDS", "MDS+CGRP+H")] + new
     lines = table_one(rows, best="MDS+RP+H").splitlines() + table_one(rows, best="MDS+hold").splitlines()[-1:]
+    text = (root / "docs" / "results.md").read_text()
+    for line in lines:
+        assert line in text, line
+    readme = (root / "README.md").read_text()
+    for line in lines:
+        if line.startswith(("| MDS |", "| MDS+CGRP+H |", "| MDS+hold |", "| improvement MDS+hold")):
+            assert line in readme, line
+    improvement = lines[-2]
+    assert "| 28.5 (beyond) | 28.2 (beyond) |" in improvement
+    mds_rp_h = next(line for line in lines if line.startswith("| MDS+RP+H |"))
+    assert "| MDS+RP+H before the turn allowance |" + mds_rp_h[len("| MDS+RP+H |"):] in readme
+
+
+def test_turn_allowance_table_comes_from_the_committed_runs():
+    """The routed suite's Table I with the turn allowance (README and docs/results.md):
+    MDS from the routed suite's repeats, MDS+RP+H from its own five repeats with the
+    shipped config, and the improvement row whose figures the README quotes."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rows = read_results_csv(root / "docs" / "results" / "synthetic_routed_turn_allowance_repeats5.csv")
+    new = [r for r in rows if r["method"] == "MDS+RP+H"]
+    assert len(new) == 5 * 5 and {r["repeat"] for r in new} == set(range(5)) and {r["config"] for r in new} == {"configs/mds_rp_h.yaml"}
+    old = read_results_csv(root / "docs" / "results" / ROUTED_REPEATS_CSV)
+    mds = [r for r in old if r["method"] == "MDS"]
+    key = lambda r: (r["sequence"], r["repeat"])  # noqa: E731
+    assert sorted((key(r), r["ate_m"]) for r in rows if r["method"] == "MDS") == sorted((key(r), r["ate_m"]) for r in mds)
+    lines = table_one(mds + new, best="MDS+RP+H").splitlines()[3:]
     for doc in ("README.md", "docs/results.md"):
         text = (root / doc).read_text()
         for line in lines:
             assert line in text, (doc, line)
-    improvement = lines[-2]
-    assert "| 28.5 (beyond) | 28.2 (beyond) |" in improvement  # the figures the README quotes
+    assert "| 35.4 (beyond) | 28.6 (beyond) |" in lines[-1]
     readme = (root / "README.md").read_text()
-    assert "28.5 % lower (1.89 → 1.35 m)" in readme and "28.2 % lower (1.61 → 1.16 m)" in readme
+    assert "35.4 % lower (1.89 → 1.22 m)" in readme and "28.6 % lower (1.61 → 1.15 m)" in readme
 
 
 README_SUITE_FIGURES = ("15.7 [8.9–35.8] m", "5.18 [4.12–9.58] m", "2.65 [2.21–2.71]", "2.75 [2.33–3.08] m", "2.9× MDS's (5.59 against 1.90 m)")
