@@ -47,17 +47,19 @@ RP_H = MethodConfig(
 )  # fmt: skip
 
 
-class DriftingOracle(slam.CorrespondenceSource):
-    """The oracle's correspondences for the true trajectory yawed by `rate` × t about
-    the world origin (a VO whose heading error grows at `rate` rad/s)."""
+class TrajectoryOracle(slam.CorrespondenceSource):
+    """The oracle's correspondences for another trajectory than the true one, `poses`
+    (N, 7) looked up by frame time: a VO that follows that trajectory's error as a real
+    one follows its own (:func:`_drifted`, :func:`_under_turned`)."""
 
     oracle: slam.OracleSource
-    rate: float = eqx.field(static=True)
+    poses: jax.Array
+    fps: float = eqx.field(static=True)
 
     def features(self, frame):
         f = self.oracle.features(frame)
-        drift = jaxlie.SE3.from_rotation(jaxlie.SO3.from_y_radians(self.rate * frame.t))
-        return eqx.tree_at(lambda x: x.gt_pose, f, (drift @ jaxlie.SE3(f.gt_pose)).wxyz_xyz)
+        k = jnp.clip(jnp.round(frame.t * self.fps).astype(jnp.int32), 0, self.poses.shape[0] - 1)
+        return eqx.tree_at(lambda x: x.gt_pose, f, self.poses[k].astype(f.gt_pose.dtype))
 
     def init_edges(self, feats_i, feats_j, is_stereo, ii):
         return self.oracle.init_edges(feats_i, feats_j, is_stereo, ii)
@@ -91,29 +93,15 @@ ROUTES = {
 }
 
 
-class UnderTurningOracle(slam.CorrespondenceSource):
-    """The oracle's correspondences for a trajectory `poses` (N, 7) looked up by frame
-    time: one that turns by a fraction of every true turn (a VO that falls short of the
-    flows of a bend) and is otherwise exact."""
-
-    oracle: slam.OracleSource
-    poses: jax.Array
-    fps: float = eqx.field(static=True)
-
-    def features(self, frame):
-        f = self.oracle.features(frame)
-        k = jnp.clip(jnp.round(frame.t * self.fps).astype(jnp.int32), 0, self.poses.shape[0] - 1)
-        return eqx.tree_at(lambda x: x.gt_pose, f, self.poses[k].astype(f.gt_pose.dtype))
-
-    def init_edges(self, feats_i, feats_j, is_stereo, ii):
-        return self.oracle.init_edges(feats_i, feats_j, is_stereo, ii)
-
-    def update(self, edges, coords1, target):
-        return self.oracle.update(edges, coords1, target)
+def _drifted(poses, rate):
+    """`poses` yawed by `rate` × t about the world origin (a heading error growing at
+    `rate` rad/s)."""
+    return [jaxlie.SE3.from_rotation(jaxlie.SO3.from_y_radians(rate * k / FPS)) @ T for k, T in enumerate(poses)]
 
 
 def _under_turned(poses, gain):
-    """`poses` with each frame-to-frame yaw scaled by `gain`, the motions kept."""
+    """`poses` with each frame-to-frame yaw scaled by `gain`, the motions kept (a VO
+    that falls short of the flows of a bend and is otherwise exact)."""
     out = [poses[0]]
     for a, b in zip(poses[:-1], poses[1:]):
         dpsi = float(g.ground_heading(b)) - float(g.ground_heading(a))
@@ -133,11 +121,8 @@ def make_world(n=N, under_turn=None):
         left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(n, dtype=jnp.float32) / FPS,
         present=jnp.ones(n, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
     )  # fmt: skip
-    oracle = slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32))
-    if under_turn is None:
-        source = DriftingOracle(oracle, DRIFT)
-    else:
-        source = UnderTurningOracle(oracle, jnp.stack([T.wxyz_xyz for T in _under_turned(poses, under_turn)]), FPS)
+    vo = _drifted(poses, DRIFT) if under_turn is None else _under_turned(poses, under_turn)
+    source = TrajectoryOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), jnp.stack([T.wxyz_xyz for T in vo]), FPS)
     gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
     return rig, source, frames, gt
 
