@@ -40,8 +40,12 @@ def test_thunk_kinds(mod):
 
 
 def test_a_traced_convolution_is_read_as_convolutions(mod, tmp_path):
-    f = jax.jit(lambda x, w: jax.nn.relu(jax.lax.conv_general_dilated(x, w, (1, 1), "SAME")))
-    x, w = jnp.ones((4, 48, 24, 80)), jnp.full((48, 48, 3, 3), 0.01)
+    # channels last, as XLA:CPU's convolutions want them: in NCHW the program also
+    # transposes (a quarter of the convolutions' time), and on a loaded machine the
+    # layout copies could come out on top
+    conv = lambda x, w: jax.lax.conv_general_dilated(x, w, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))  # noqa: E731
+    f = jax.jit(lambda x, w: jax.nn.relu(conv(x, w)))
+    x, w = jnp.ones((4, 24, 80, 48)), jnp.full((3, 3, 48, 48), 0.01)
     f(x, w).block_until_ready()
     with jax.profiler.trace(str(tmp_path)):
         for _ in range(5):
