@@ -33,11 +33,18 @@
    included, compile excluded), frames/s and ATE; with `--real-compare KEY=VALUE ...` the
    same for the config with those overrides, the reference a change is measured against.
 
+8. **Work** (`--flops`) — XLA's cost analysis of the compiled step's halves for
+   `configs/mds.yaml` (with the `--real-compare` overrides) on `--real-seq`: GFLOP of
+   tracking a frame (``decide``) and of the keyframe branch, and of a frame at the
+   sequence's keyframe fraction (one run). Counted, not timed: it does not move with
+   the machine.
+
     .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
         [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
         [--compile-only [--compile-seq DIR]]
         [--real-only [--real-seq DIR] [--real-repeats 5] [--real-compare KEY=VALUE ...]]
         [--profile DIR [--real-seq DIR] [--real-compare KEY=VALUE ...]]
+        [--flops [--real-seq DIR] [--real-compare KEY=VALUE ...]]
 
 ``--rss-only`` runs part 4 alone (the learned source's 5 000 frames take hours on CPU;
 the speed parts are not needed for the memory figure).
@@ -137,17 +144,17 @@ def _profile(cfg, seq) -> dict:
         f = m.encode_features(jnp.stack([left, right]))
         res["correlation_ms"] = _time(eqx.filter_jit(lambda a, b: m.corr_pyramid(a[None], b[None])), f[0], f[1])
         pyr = m.corr_pyramid(f[0][None], f[1][None])
-        net, inp = m.encode_context(left[None])
+        net, ctx = m.encode_context(left[None])
         grid = pixel_grid(h, w)
         # what the VO reads of an update: the convex-upsampling mask is not computed there
         update = eqx.filter_jit(lambda p, n, i, c: (lambda o: (o.net, o.delta, o.confidence, o.eta))(m.update_step(p, n, i, grid, c)))
-        res["update_ms"] = _time(update, pyr, net, inp, grid[None])
+        res["update_ms"] = _time(update, pyr, net, ctx, grid[None])
         # one iteration over the edges a keyframe updates, and the same with the next
         # frame's encoder dispatched beside it: well below the sum, overlapping them pays
         fe = cfg.frontend
         n_act = active_edge_count(fe.buffer_size, fe.edge_radius, fe.stereo_edges, fe.active_keyframes)
         many = lambda x: jnp.broadcast_to(x, (n_act,) + x.shape[1:])  # noqa: E731
-        edges = (m.corr_pyramid(many(f[0][None]), many(f[1][None])), many(net), many(inp), many(grid[None]))
+        edges = (m.corr_pyramid(many(f[0][None]), many(f[1][None])), many(net), many(ctx), many(grid[None]))
         res["update_keyframe_edges_ms"] = _time(update, *edges)
         res["encoder_beside_update_ms"] = _time(lambda: (update(*edges), encode(left, right)))
     K = cfg.frontend.buffer_size
@@ -189,6 +196,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--real-repeats", type=int, default=5)
     ap.add_argument("--real-compare", nargs="*", default=[], metavar="KEY=VALUE",
                     help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0)")
+    ap.add_argument("--flops", action="store_true", help="only the work count (8): XLA's FLOPs of a tracked frame and a keyframe")
     ap.add_argument("--profile", metavar="DIR", help="only the trace (7): a traced run of configs/mds.yaml on --real-seq, kept in DIR")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
     ap.add_argument("--rss-child", nargs=2, metavar=("SEQ", "SOURCE"), help=argparse.SUPPRESS)
@@ -211,6 +219,13 @@ def main(argv: list[str] | None = None) -> None:
             report.pop(k)
         report.update(config="configs/mds.yaml", sequence=args.compile_seq)
         _compile(args, report)
+        print(json.dumps(report))
+        return
+    if args.flops:
+        for k in ("source", "resolution"):
+            report.pop(k)
+        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=list(args.real_compare))
+        report["flops"] = _flops(args.real_seq, list(args.real_compare))
         print(json.dumps(report))
         return
     if args.profile:
@@ -289,6 +304,44 @@ def _compile(args, report: dict) -> None:
             report[f"compile_s_{k}_run"] = m["compile_s"]
             report[f"ms_per_frame_{k}_run"] = m["ms_per_frame"]
             print(f"{k} run: compile {m['compile_s']:.1f} s, {m['ms_per_frame']:.1f} ms/frame, ATE {m['ate_m']:.4f} m")
+
+
+def _flops(seq_path: str, overrides: list[str]) -> dict:
+    """Part 8: the XLA cost analysis's FLOPs of the step's two halves (tracking a frame:
+    ``decide``; a keyframe: ``keyframe_branch``) for configs/mds.yaml on the sequence's
+    first frame, and of a frame at the sequence's keyframe fraction (from one run).
+    Counted by the compiler, not timed: the figure does not move with the machine."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from jaxloc import slam
+    from jaxloc.grp import empty_route
+
+    cfg = slam.load_method_config(str(ROOT / "configs" / "mds.yaml"), overrides)
+    seq = slam.open_for_method(seq_path, cfg)
+    pipe = slam.make_pipeline(cfg, seq.rig)
+    params = cfg.to_params()
+    left, right = (jnp.asarray(x) for x in seq.frame(0))
+    h8, w8 = cfg.height // 8, cfg.width // 8
+    frame = slam.FrameData(left, right, jnp.zeros(()), jnp.asarray(True), jnp.zeros(7), jnp.zeros((h8, w8)))
+    route = empty_route()
+    state = slam.init_state(pipe, frame)
+
+    def gflop(f, *args):
+        dyn, static = eqx.partition(args, eqx.is_array)
+        cost = jax.jit(lambda d: f(*eqx.combine(d, static))).lower(dyn).compile().cost_analysis()
+        cost = cost[0] if isinstance(cost, list) else cost
+        return float(cost["flops"]) / 1e9
+
+    d = slam.decide(pipe, params, route, state, frame)
+    tracked = gflop(slam.decide, pipe, params, route, state, frame)
+    keyframe = gflop(slam.keyframe_branch, pipe, params, route, state, frame, d)
+    kf = float(np.mean(slam.run_sequence(seq, cfg).outputs["is_keyframe"]))
+    per_frame = tracked + kf * keyframe
+    print(f"configs/mds.yaml: tracking a frame {tracked:.3f} GFLOP, the keyframe branch {keyframe:.3f} GFLOP; "
+          f"a frame at {kf:.2f} keyframes {per_frame:.2f} GFLOP")  # fmt: skip
+    return {"tracked_gflop": tracked, "keyframe_branch_gflop": keyframe, "keyframe_fraction": kf, "per_frame_gflop": per_frame}
 
 
 def _real(args, report: dict) -> None:

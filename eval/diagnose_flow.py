@@ -202,8 +202,8 @@ class Sources:
 
         def warm(a, b, coords1):
             fm = model.encode_features(jnp.stack([a, b]))
-            hidden, inp = model.encode_context(a[None])
-            it = net.run_updates(model, model.corr_pyramid(fm[:1], fm[1:]), hidden, inp, coords1[None], iters)
+            hidden, ctx = model.encode_context(a[None])
+            it = net.run_updates(model, model.corr_pyramid(fm[:1], fm[1:]), hidden, ctx, coords1[None], iters)
             return it.targets[-1][0]
 
         self._warm = jax.jit(warm)

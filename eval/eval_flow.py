@@ -165,7 +165,7 @@ def ms_per_update(model, repeats: int) -> tuple[float, float]:
     f1 = jax.random.normal(k1, (1, cfg.feature_dim, h, w))
     f2 = jax.random.normal(k2, (1, cfg.feature_dim, h, w))
     net = jnp.tanh(jax.random.normal(k3, (1, cfg.hidden_dim, h, w)))
-    inp = jnp.zeros((1, cfg.context_dim, h, w))
+    ctx = jax.vmap(model.update.context)(jnp.zeros((1, cfg.context_dim, h, w)))
     pyr = model.corr_pyramid(f1, f2)
     c0 = jn.coords_grid(h, w)
 
@@ -173,12 +173,12 @@ def ms_per_update(model, repeats: int) -> tuple[float, float]:
 
     step = eqx.filter_jit(lambda m, p, n, i, c: m.update_step(p, n, i, c, c[None] + 0.3))
     t = time.perf_counter()
-    jax.block_until_ready(step(model, pyr, net, inp, c0))
+    jax.block_until_ready(step(model, pyr, net, ctx, c0))
     compile_s = time.perf_counter() - t
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
-        jax.block_until_ready(step(model, pyr, net, inp, c0))
+        jax.block_until_ready(step(model, pyr, net, ctx, c0))
         ts.append(time.perf_counter() - t)
     return 1000.0 * float(np.median(ts)), compile_s
 

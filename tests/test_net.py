@@ -77,7 +77,8 @@ def test_shapes_odd_feature_sizes(tiny_model):
     H, W = 40, 56  # 1/8 map is 5 x 7 (odd)
     imgs = jnp.linspace(0, 1, 3 * H * W).reshape(3, H, W)
     fmap, net, inp = jn.encode(tiny_model, imgs)
-    assert fmap.shape == (3, 16, 5, 7) and net.shape == (3, 16, 5, 7) and inp.shape == (3, 8, 5, 7)
+    # the context enters as its share of the three gates: 3 x hidden_dim channels
+    assert fmap.shape == (3, 16, 5, 7) and net.shape == (3, 16, 5, 7) and inp.shape == (3, 48, 5, 7)
     ii, jj = jnp.array([0, 0, 1]), jnp.array([1, 2, 2])
     pyr = tiny_model.corr_pyramid(fmap[ii], fmap[jj])
     c0 = jnp.broadcast_to(jn.coords_grid(5, 7), (3, 5, 7, 2))
@@ -95,6 +96,31 @@ def test_shapes_odd_feature_sizes(tiny_model):
     out = tiny_model.update_step(pyr1, net[:1], inp[:1], c0[0], c0[:1])
     np.testing.assert_allclose(mf, jnp.linalg.norm(out.delta, axis=-1).mean(), rtol=1e-5)
     np.testing.assert_allclose(mc, out.confidence.mean(), rtol=1e-5)
+
+
+def test_gru_with_the_context_term_is_the_gru_on_the_concatenated_input(tiny_model, rng):
+    # Reference: the textbook ConvGRU on [h, x, c] with each gate's whole convolution
+    # (equinox's own Conv2d on the concatenation), against the step that adds the
+    # context's share computed once by ConvGRU.context.
+    gru = tiny_model.update.gru
+    hd, ni, nc = 16, 16, 8
+    h = jnp.asarray(rng.normal(size=(hd, 5, 7)), jnp.float32)
+    x = jnp.asarray(rng.normal(size=(ni, 5, 7)), jnp.float32)
+    c = jnp.asarray(rng.normal(size=(nc, 5, 7)), jnp.float32)
+    hxc = jnp.concatenate([h, x, c])
+    z = jax.nn.sigmoid(gru.convz(hxc))
+    r = jax.nn.sigmoid(gru.convr(hxc))
+    q = jnp.tanh(gru.convq(jnp.concatenate([r * h, x, c])))
+    ref = (1 - z) * h + z * q
+    ctx = gru.context(c)
+    assert ctx.shape == (3 * hd, 5, 7)
+    np.testing.assert_allclose(ctx[:hd], gru.convz(jnp.concatenate([0 * h, 0 * x, c])), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(gru(h, x, ctx), ref, rtol=1e-5, atol=1e-5)
+    # and the encoder hands out exactly that term for the context features
+    img = jnp.linspace(0, 1, 40 * 56).reshape(1, 40, 56)
+    _, ctx_img = tiny_model.encode_context(img)
+    feat = jax.nn.relu(tiny_model.cnet(img[0])[hd:])
+    np.testing.assert_allclose(ctx_img[0], gru.context(feat), rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.parametrize("shape", [(44, 56), (40, 60), (4, 64)])

@@ -328,3 +328,30 @@ def test_active_keyframes_update_few_edges_and_keep_the_rest(world):
     jax.eval_shape(lambda s, f: slam.step(counting, cfg.to_params(), grp.empty_route(), s, f), state, jax.tree.map(lambda x: x[0], frames))
     n_edges = int(pipe.ii.shape[0])
     assert n_edges == 19 and max(seen) == 7 and n_edges not in seen
+
+
+def test_learned_features_are_completed_for_a_keyframe_only():
+    # Tracking reads the left image's features alone; a keyframe's features, completed
+    # by keyframe_features, are exactly the network's own encodings of the pair.
+    from jaxloc import net as jn
+
+    model = jn.CorrespondenceNet(
+        jn.NetConfig(encoder_dims=(8, 8, 12), feature_dim=16, hidden_dim=16, context_dim=8, corr_levels=2, corr_radius=1,
+                     motion_dim=16, head_dim=8),
+        jax.random.PRNGKey(0),
+    )  # fmt: skip
+    src = slam.LearnedSource(model)
+    rng = np.random.default_rng(5)
+    left, right = (jnp.asarray(rng.uniform(size=(40, 64)), jnp.float32) for _ in range(2))
+    z = jnp.zeros(())
+    frame = slam.FrameData(left, right, z, jnp.asarray(True), jnp.zeros(7), jnp.zeros((5, 8)))
+    tracked = src.features(frame)
+    full = src.keyframe_features(frame, tracked)
+    fmaps = model.encode_features(jnp.stack([left, right]))
+    net, ctx = model.encode_context(left[None])
+    np.testing.assert_allclose(tracked.fmap, fmaps[0], rtol=1e-6, atol=1e-6)
+    assert float(jnp.abs(tracked.fmap_right).max()) == 0.0 and float(jnp.abs(tracked.ctx).max()) == 0.0
+    for got, ref in ((full.fmap, fmaps[0]), (full.fmap_right, fmaps[1]), (full.net, net[0]), (full.ctx, ctx[0])):
+        np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-6)
+    assert jax.tree.structure(full) == jax.tree.structure(tracked)
+    assert [x.shape for x in jax.tree.leaves(full)] == [x.shape for x in jax.tree.leaves(tracked)]

@@ -47,11 +47,11 @@ def main(argv: list[str] | None = None) -> None:
     @jax.jit
     def conf_after_one(i1, i2, init8):
         fm = model.encode_features(jnp.concatenate([i1, i2]))
-        net, inp = model.encode_context(i1)
+        net, ctx = model.encode_context(i1)
         pyr = model.corr_pyramid(fm[: i1.shape[0]], fm[i1.shape[0] :])
         h, w = fm.shape[-2:]
         c0 = jn.coords_grid(h, w)[None]
-        return jn.run_updates(model, pyr, net, inp, c0 + init8, 1).confidence[-1].mean((1, 2))
+        return jn.run_updates(model, pyr, net, ctx, c0 + init8, 1).confidence[-1].mean((1, 2))
 
     out = {}
     for preset in ("clear", "light_rain", "heavy_rain", "night_rain"):

@@ -3,9 +3,9 @@
 Typical VO use::
 
     model, meta = jaxloc.net.load_default()
-    fmap, net, inp = jaxloc.net.encode(model, frames)            # (B, H, W) in [0, 1]
+    fmap, net, ctx = jaxloc.net.encode(model, frames)            # (B, H, W) in [0, 1]
     pyr = model.corr_pyramid(fmap[ii], fmap[jj])                 # edges i -> j
-    it = jaxloc.net.run_updates(model, pyr, net[ii], inp[ii], coords1, n_iters=4, ii=ii)
+    it = jaxloc.net.run_updates(model, pyr, net[ii], ctx[ii], coords1, n_iters=4, ii=ii)
     # or one iteration at a time, with BA in between: model.update_step(...)
 """
 

@@ -104,10 +104,10 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
     F, H, W = win.left.shape
     h, w = H // DOWNSAMPLE, W // DOWNSAMPLE
     fm = model.encode_features(jnp.concatenate([win.left, win.right], 0))
-    net_f, inp_f = model.encode_context(win.left)
+    net_f, ctx_f = model.encode_context(win.left)
     target_fmap = jnp.where(st[:, None, None, None], fm[F:][ii], fm[:F][jj])
     pyr = model.corr_pyramid(fm[:F][ii], target_fmap)
-    net, inp = net_f[ii], inp_f[ii]
+    net, ctx = net_f[ii], ctx_f[ii]
     fx, fy, cx, cy = (win.intrinsics[k] for k in range(4))
     cam = Pinhole(fx, fy, cx, cy).scaled(1.0 / DOWNSAMPLE, 1.0 / DOWNSAMPLE)
     coords0 = coords_grid(h, w, win.left.dtype)
@@ -127,7 +127,7 @@ def _one_window(model: CorrespondenceNet, win: Windows, ii, jj, st, n_iters: int
     target = _induced(cam, win.baseline, T, rho, ii, jj, st)
     for k in range(n_iters):
         c1 = jax.lax.stop_gradient(_induced(cam, win.baseline, T, rho, ii, jj, st))
-        out = model.update_step(pyr, net, inp, coords0, c1, jax.lax.stop_gradient(target), ii)
+        out = model.update_step(pyr, net, ctx, coords0, c1, jax.lax.stop_gradient(target), ii)
         net = out.net
         target = c1 + out.delta
         weight = jnp.repeat(out.confidence[..., None], 2, axis=-1)

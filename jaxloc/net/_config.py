@@ -17,7 +17,8 @@ class NetConfig:
     - `encoder_dims`: channels of the encoder's stages at 1/2, 1/4 and 1/8 resolution.
     - `feature_dim`: channels of the matching features (correlation is their dot product).
     - `hidden_dim`: channels of the ConvGRU state (`net`).
-    - `context_dim`: channels of the context features fed to every GRU step (`inp`).
+    - `context_dim`: channels of the context features fed to every GRU step (they enter
+      as their share of the gates, computed once per frame: ``3·hidden_dim`` channels).
     - `corr_levels`, `corr_radius`: correlation pyramid depth and lookup radius
       (levels × (2r+1)² correlation features per pixel).
     - `motion_dim`: channels of the motion encoder output.

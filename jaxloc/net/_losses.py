@@ -52,11 +52,11 @@ def flow_losses(
     against "block EPE < 1 px" (labels are not differentiated). Returns ``(loss, metrics)``."""
     B = batch.image1.shape[0]
     fmaps = model.encode_features(jnp.concatenate([batch.image1, batch.image2], 0))
-    net, inp = model.encode_context(batch.image1)
+    net, ctx = model.encode_context(batch.image1)
     pyr = model.corr_pyramid(fmaps[:B], fmaps[B:])
     h, w = fmaps.shape[-2:]
     c0 = jnp.broadcast_to(coords_grid(h, w), (B, h, w, 2))
-    it = _run_updates(model, pyr, net, inp, c0 + batch.init_flow8, n_iters, batch.step_fraction, trace=True)
+    it = _run_updates(model, pyr, net, ctx, c0 + batch.init_flow8, n_iters, batch.step_fraction, trace=True)
     valid = batch.valid & (jnp.linalg.norm(batch.flow, axis=-1) < max_flow)
     vf = valid.astype(jnp.float32)
     nv = jnp.maximum(vf.sum(), 1.0)

@@ -111,12 +111,18 @@ class CorrespondenceNet(eqx.Module):
         check_image_size(*images.shape[-2:])
         return jax.vmap(self.fnet)(images)
 
-    def encode_context(self, images: Float[Array, "B H W"]) -> tuple[Float[Array, "B Hd h w"], Float[Array, "B Cd h w"]]:
-        """Initial GRU state ``net = tanh(.)`` and context ``inp = relu(.)`` of source frames."""
+    def encode_context(self, images: Float[Array, "B H W"]) -> tuple[Float[Array, "B Hd h w"], Float[Array, "B G h w"]]:
+        """Initial GRU state ``net = tanh(.)`` and context term ``ctx`` of source frames.
+
+        The context features ``relu(.)`` enter every update of an edge unchanged, so
+        they are returned as their share of the GRU's gates (``G = 3·hidden_dim``
+        channels, ``ConvGRU.context`` in jaxloc/net/_update.py), computed here once per
+        frame.
+        """
         check_image_size(*images.shape[-2:])
         c = jax.vmap(self.cnet)(images)
         hd = self.cfg.hidden_dim
-        return jnp.tanh(c[:, :hd]), jax.nn.relu(c[:, hd:])
+        return jnp.tanh(c[:, :hd]), jax.vmap(self.update.context)(jax.nn.relu(c[:, hd:]))
 
     def corr_pyramid(self, fmap_i: Float[Array, "E D h w"], fmap_j: Float[Array, "E D h w"]) -> CorrPyramid:
         """Correlation pyramid of the edges ``i → j`` (features of sources and targets)."""
@@ -130,7 +136,7 @@ class CorrespondenceNet(eqx.Module):
         self,
         pyramid: CorrPyramid,
         net: Float[Array, "E Hd h w"],
-        inp: Float[Array, "E Cd h w"],
+        ctx: Float[Array, "E G h w"],
         coords0: Float[Array, "h w 2"],
         coords1: Float[Array, "E h w 2"],
         target: Float[Array, "E h w 2"] | None = None,
@@ -138,7 +144,8 @@ class CorrespondenceNet(eqx.Module):
     ) -> UpdateOutput:
         """One update iteration on E edges.
 
-        `coords1` are the current target coordinates (e.g. induced by the BA's poses and
+        `net` and `ctx` are the GRU state and the source frame's context term
+        (:meth:`encode_context`) of each edge; `coords1` are the current target coordinates (e.g. induced by the BA's poses and
         depths), `target` the previous iteration's ``coords1 + delta`` (BA's residual is
         ``target - coords1``; None means zero). With `ii` (source frame of each edge), the
         damping is averaged over edges that share a source frame (DROID's GraphAgg).
@@ -147,7 +154,7 @@ class CorrespondenceNet(eqx.Module):
         flow = coords1 - coords0[None]
         resid = jnp.zeros_like(coords1) if target is None else target - coords1
         net, delta, conf, upmask = jax.vmap(self.update.step)(
-            net, inp, corr, jnp.moveaxis(flow, -1, 1), jnp.moveaxis(resid, -1, 1)
+            net, ctx, corr, jnp.moveaxis(flow, -1, 1), jnp.moveaxis(resid, -1, 1)
         )
         feats = jax.vmap(self.update.damping_features)(net)
         if ii is not None:
@@ -176,17 +183,17 @@ def upsample_flow(flow: Float[Array, "E h w 2"], upmask: Float[Array, "E U h w"]
 @eqx.filter_jit
 def encode(
     model: CorrespondenceNet, images: Float[Array, "B H W"]
-) -> tuple[Float[Array, "B D h w"], Float[Array, "B Hd h w"], Float[Array, "B Cd h w"]]:
-    """Jitted ``(fmap, net, inp)`` of a batch of frames."""
-    net, inp = model.encode_context(images)
-    return model.encode_features(images), net, inp
+) -> tuple[Float[Array, "B D h w"], Float[Array, "B Hd h w"], Float[Array, "B G h w"]]:
+    """Jitted ``(fmap, net, ctx)`` of a batch of frames (:meth:`CorrespondenceNet.encode_context`)."""
+    net, ctx = model.encode_context(images)
+    return model.encode_features(images), net, ctx
 
 
 def _run_updates(
     model: CorrespondenceNet,
     pyramid: CorrPyramid,
     net: Float[Array, "E Hd h w"],
-    inp: Float[Array, "E Cd h w"],
+    ctx: Float[Array, "E G h w"],
     coords1: Float[Array, "E h w 2"],
     n_iters: int,
     step_fraction: Float[ArrayLike, "*e"] = 1.0,
@@ -196,7 +203,7 @@ def _run_updates(
     """Jitted: `n_iters` update iterations on a batch of E edges (static `n_iters`, `trace`).
     
     Arguments: `model`, the edges' correlation `pyramid`, initial GRU state `net` and
-    context `inp` of each edge's source frame, initial target coordinates `coords1`
+    context term `ctx` of each edge's source frame (:meth:`CorrespondenceNet.encode_context`), initial target coordinates `coords1`
     (1/8 px; identity = ``coords_grid``), `step_fraction` (scalar or per edge; 1 = adopt
     each revision fully, as without BA), optional source-frame ids `ii`. Returns
     :class:`Iterates`.
@@ -210,7 +217,7 @@ def _run_updates(
     c1, target = coords1, coords1
     ys = []
     for _ in range(n_iters):
-        out = model.update_step(pyramid, net, inp, coords0, c1, target, ii)
+        out = model.update_step(pyramid, net, ctx, coords0, c1, target, ii)
         tgt = c1 + out.delta
         ys.append((tgt, out.confidence, out.upmask, out.eta))
         net = out.net
@@ -234,7 +241,7 @@ def motion_filter_flow(
     fmap_key: Float[Array, "D h w"],
     fmap_new: Float[Array, "D h w"],
     net_key: Float[Array, "Hd h w"],
-    inp_key: Float[Array, "Cd h w"],
+    ctx_key: Float[Array, "G h w"],
 ) -> tuple[Float[Array, ""], Float[Array, ""]]:
     """DROID's motion filter: one update at identity flow from the last keyframe to a new frame.
 
@@ -243,7 +250,7 @@ def motion_filter_flow(
     h, w = fmap_key.shape[1:]
     pyr = model.corr_pyramid(fmap_key[None], fmap_new[None])
     c0 = coords_grid(h, w, fmap_key.dtype)
-    out = model.update_step(pyr, net_key[None], inp_key[None], c0, c0[None])
+    out = model.update_step(pyr, net_key[None], ctx_key[None], c0, c0[None])
     return jnp.linalg.norm(out.delta, axis=-1).mean(), out.confidence.mean()
 
 
@@ -257,11 +264,11 @@ def predict_flow(
     """
     E = images_i.shape[0]
     fmaps = model.encode_features(jnp.concatenate([images_i, images_j], axis=0))
-    net, inp = model.encode_context(images_i)
+    net, ctx = model.encode_context(images_i)
     pyr = model.corr_pyramid(fmaps[:E], fmaps[E:])
     h, w = fmaps.shape[-2:]
     c0 = jnp.broadcast_to(coords_grid(h, w, fmaps.dtype), (E, h, w, 2))
-    it = _run_updates(model, pyr, net, inp, c0, n_iters)
+    it = _run_updates(model, pyr, net, ctx, c0, n_iters)
     flow8 = it.targets[-1] - c0
     return upsample_flow(flow8, it.upmask[-1]), it.confidence[-1], flow8
 

@@ -2,7 +2,8 @@
 
 Inputs per edge i→j at 1/8 resolution: correlation features around the current target
 coordinates, the motion features (current flow ``coords1 - coords0`` and the residual
-``target - coords1`` that dense BA left), and the context features of frame i. Outputs:
+``target - coords1`` that dense BA left), and the context features of frame i, entered
+as their share of the GRU's gates (computed once per frame: :meth:`ConvGRU.context`). Outputs:
 a revision of the target coordinates, a per-pixel confidence in (0, 1), a BA damping
 term and the convex-upsampling mask.
 """
@@ -23,24 +24,54 @@ __all__ = ["ConvGRU", "UpdateOperator", "UPMASK_CHANNELS"]
 UPMASK_CHANNELS = 9 * DOWNSAMPLE * DOWNSAMPLE
 
 
+def _conv_same(x: Float[Array, "I y x"], weight: Float[Array, "O I k k"], bias: Float[Array, "O 1 1"] | None) -> Float[Array, "O y x"]:
+    """'Same'-padded stride-1 convolution of one map with explicit weights."""
+    p = weight.shape[-1] // 2
+    y = jax.lax.conv_general_dilated(x[None], weight, (1, 1), ((p, p), (p, p)))[0]
+    return y if bias is None else y + bias
+
+
 class ConvGRU(eqx.Module):
-    """3×3 convolutional GRU: ``h' = (1 - z) h + z tanh(W_q [r h, x])``."""
+    """3×3 convolutional GRU: ``h' = (1 - z) h + z tanh(W_q [r h, x, c])``, with
+    ``z = σ(W_z [h, x, c])`` and ``r = σ(W_r [h, x, c])``.
+
+    The context features ``c`` of an edge's source frame are the same at every update
+    of that edge, so their share of the three gates (``W_{z,r,q}`` restricted to the
+    context channels, biases included) is computed once per frame by :meth:`context`
+    and added to the convolutions of ``[h, x]``: a 3×3 convolution is linear in its
+    input channels, so this is the same GRU (to float rounding), with 96 instead of 128
+    input channels per gate at every update at the shipped widths.
+    """
 
     convz: eqx.nn.Conv2d
     convr: eqx.nn.Conv2d
     convq: eqx.nn.Conv2d
+    n_context: int = eqx.field(static=True)
 
-    def __init__(self, hidden: int, inputs: int, key: PRNGKeyArray):
+    def __init__(self, hidden: int, inputs: int, context: int, key: PRNGKeyArray):
         kz, kr, kq = jax.random.split(key, 3)
-        self.convz = conv(hidden + inputs, hidden, 3, kz)
-        self.convr = conv(hidden + inputs, hidden, 3, kr)
-        self.convq = conv(hidden + inputs, hidden, 3, kq)
+        n = hidden + inputs + context
+        self.convz = conv(n, hidden, 3, kz)
+        self.convr = conv(n, hidden, 3, kr)
+        self.convq = conv(n, hidden, 3, kq)
+        self.n_context = context
 
-    def __call__(self, h: Float[Array, "Hd y x"], x: Float[Array, "I y x"]) -> Float[Array, "Hd y x"]:
+    def context(self, c: Float[Array, "Cd y x"]) -> Float[Array, "G y x"]:
+        """The context's share of the ``z``, ``r`` and ``q`` pre-activations, stacked
+        (``G = 3·Hd`` channels, biases included)."""
+        gates = (self.convz, self.convr, self.convq)
+        w = jnp.concatenate([g.weight[:, -self.n_context :] for g in gates], axis=0)
+        b = jnp.concatenate([g.bias for g in gates], axis=0)
+        return _conv_same(c, w, b)
+
+    def __call__(self, h: Float[Array, "Hd y x"], x: Float[Array, "I y x"], ctx: Float[Array, "G y x"]) -> Float[Array, "Hd y x"]:
+        """One step from state `h`, inputs `x` and the :meth:`context` term `ctx`."""
+        hd, nc = h.shape[0], self.n_context
         hx = jnp.concatenate([h, x], axis=0)
-        z = jax.nn.sigmoid(self.convz(hx))
-        r = jax.nn.sigmoid(self.convr(hx))
-        q = jnp.tanh(self.convq(jnp.concatenate([r * h, x], axis=0)))
+        z = jax.nn.sigmoid(_conv_same(hx, self.convz.weight[:, :-nc], None) + ctx[:hd])
+        r = jax.nn.sigmoid(_conv_same(hx, self.convr.weight[:, :-nc], None) + ctx[hd : 2 * hd])
+        rhx = jnp.concatenate([r * h, x], axis=0)
+        q = jnp.tanh(_conv_same(rhx, self.convq.weight[:, :-nc], None) + ctx[2 * hd :])
         return (1.0 - z) * h + z * q
 
 
@@ -80,7 +111,7 @@ class UpdateOperator(eqx.Module):
         self.flow1 = conv(4, 32, 7, ks[2])
         self.flow2 = conv(32, 16, 3, ks[3])
         self.motion = conv(md + 16, md - 4, 3, ks[4])
-        self.gru = ConvGRU(hd, md + cfg.context_dim, ks[5])
+        self.gru = ConvGRU(hd, md, cfg.context_dim, ks[5])
         self.delta_head = _Head(hd, cfg.head_dim, 2, 3, ks[6])
         self.conf_head = _Head(hd, cfg.head_dim, 1, 3, ks[7])
         self.mask_head = _Head(hd, 2 * cfg.head_dim, UPMASK_CHANNELS, 1, ks[8])
@@ -96,17 +127,23 @@ class UpdateOperator(eqx.Module):
         m = jax.nn.relu(self.motion(jnp.concatenate([c, f], axis=0)))
         return jnp.concatenate([m, fr], axis=0)
 
+    def context(self, inp: Float[Array, "Cd y x"]) -> Float[Array, "G y x"]:
+        """The context features' share of the GRU gates (:meth:`ConvGRU.context`), once per frame."""
+        return self.gru.context(inp)
+
     def step(
         self,
         net: Float[Array, "Hd y x"],
-        inp: Float[Array, "Cd y x"],
+        ctx: Float[Array, "G y x"],
         corr: Float[Array, "C y x"],
         flow: Float[Array, "2 y x"],
         residual: Float[Array, "2 y x"],
     ) -> tuple[Float[Array, "Hd y x"], Float[Array, "2 y x"], Float[Array, "y x"], Float[Array, "U y x"]]:
-        """One GRU iteration: ``(net', delta (1/8 px), confidence (0, 1), upsampling mask)``."""
+        """One GRU iteration: ``(net', delta (1/8 px), confidence (0, 1), upsampling mask)``.
+
+        `ctx` is the source frame's :meth:`context` term."""
         m = self.motion_features(corr, flow, residual)
-        net = self.gru(net, jnp.concatenate([m, inp], axis=0))
+        net = self.gru(net, m, ctx)
         delta = self.delta_head(net)
         conf = jax.nn.sigmoid(self.conf_head(net)[0])
         # Scaled as in RAFT so that the softmax starts close to bilinear-like averaging.

@@ -55,4 +55,4 @@ from jaxloc.slam._source import (
     OracleSource as OracleSource,
 )
 from jaxloc.slam._step import FrameOutput as FrameOutput, Pipeline as Pipeline, State as State, init_state as init_state, step as step
-from jaxloc.slam._step import Decision as Decision, decide as decide
+from jaxloc.slam._step import Decision as Decision, decide as decide, keyframe_branch as keyframe_branch, tracking_branch as tracking_branch

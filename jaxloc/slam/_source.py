@@ -3,7 +3,10 @@
 A source turns frames into per-keyframe *features* (any pytree, stacked in the keyframe
 buffer), builds per-edge state for a batch of edges, and revises target coordinates:
 
-- :meth:`features` — one frame → its features.
+- :meth:`features` — one frame → its features, as far as tracking the frame needs them.
+- :meth:`keyframe_features` — completes them for a frame that becomes a keyframe (the
+  learned source encodes the right image and the context only then: two of a frame's
+  three encoder passes are skipped on the frames that are only tracked).
 - :meth:`init_edges` — features of the edges' source and target frames → edge state.
 - :meth:`update` — edge state + current coordinates (induced by the BA's poses and
   depths) → new edge state, target coordinates, confidence in (0, 1) and damping.
@@ -78,6 +81,11 @@ class CorrespondenceSource(eqx.Module):
     @abc.abstractmethod
     def features(self, frame: FrameData) -> PyTree[Array]: ...
 
+    def keyframe_features(self, frame: FrameData, feats: PyTree[Array]) -> PyTree[Array]:
+        """`feats` (from :meth:`features`) completed with what only a keyframe needs;
+        the same pytree structure and shapes. By default they are complete already."""
+        return feats
+
     @abc.abstractmethod
     def init_edges(
         self, feats_i: PyTree[Array], feats_j: PyTree[Array], is_stereo: Bool[Array, " E"], ii: Int[Array, " E"]
@@ -93,13 +101,13 @@ class _LearnedFeatures(eqx.Module):
     fmap: Float[Array, "D h w"]
     fmap_right: Float[Array, "D h w"]
     net: Float[Array, "Hd h w"]
-    inp: Float[Array, "Cd h w"]
+    ctx: Float[Array, "G h w"]  # the context's share of the GRU gates
 
 
 class _LearnedEdges(eqx.Module):
     pyramid: PyTree[Array]
     net: Float[Array, "E Hd h w"]
-    inp: Float[Array, "E Cd h w"]
+    ctx: Float[Array, "E G h w"]
     ii: Int[Array, " E"]
 
 
@@ -109,20 +117,28 @@ class LearnedSource(CorrespondenceSource):
     model: eqx.Module
 
     def features(self, frame: FrameData) -> _LearnedFeatures:
-        imgs = jnp.stack([frame.left, frame.right])
-        fmaps = self.model.encode_features(imgs)
-        net, inp = self.model.encode_context(frame.left[None])
-        return _LearnedFeatures(fmaps[0], fmaps[1], net[0], inp[0])
+        # tracking matches the keyframe's features against the left image's alone; the
+        # right image's features and the context are a keyframe's (keyframe_features)
+        fmap = self.model.encode_features(frame.left[None])[0]
+        cfg = self.model.cfg
+        h, w = fmap.shape[1:]
+        zeros = lambda c: jnp.zeros((c, h, w), fmap.dtype)  # noqa: E731
+        return _LearnedFeatures(fmap, jnp.zeros_like(fmap), zeros(cfg.hidden_dim), zeros(3 * cfg.hidden_dim))
+
+    def keyframe_features(self, frame: FrameData, feats: _LearnedFeatures) -> _LearnedFeatures:
+        fmap_right = self.model.encode_features(frame.right[None])[0]
+        net, ctx = self.model.encode_context(frame.left[None])
+        return _LearnedFeatures(feats.fmap, fmap_right, net[0], ctx[0])
 
     def init_edges(self, feats_i, feats_j, is_stereo, ii):
         target_fmap = jnp.where(is_stereo[:, None, None, None], feats_i.fmap_right, feats_j.fmap)
         pyramid = self.model.corr_pyramid(feats_i.fmap, target_fmap)
-        return _LearnedEdges(pyramid, feats_i.net, feats_i.inp, ii)
+        return _LearnedEdges(pyramid, feats_i.net, feats_i.ctx, ii)
 
     def update(self, edges, coords1, target):
         h, w = coords1.shape[1:3]
         coords0 = pixel_grid(h, w, coords1.dtype)
-        out = self.model.update_step(edges.pyramid, edges.net, edges.inp, coords0, coords1, target, edges.ii)
+        out = self.model.update_step(edges.pyramid, edges.net, edges.ctx, coords0, coords1, target, edges.ii)
         rev = EdgeRevision(coords1 + out.delta, out.confidence, out.eta)
         return eqx.tree_at(lambda e: e.net, edges, out.net), rev
 

@@ -624,9 +624,12 @@ class Branch(eqx.Module):
 
 
 def keyframe_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
-    """The keyframe half: insert, update ⇄ BA over the window, turn check, culling."""
-    with jax.named_scope("keyframe"):  # the names label the parts in eval/bench_pipeline.py --profile
-        return _keyframe(pipe, params, route, state, frame, d.feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence)
+    """The keyframe half: the frame's features completed (``keyframe_features``), then
+    insert, update ⇄ BA over the window, turn check, culling."""
+    with jax.named_scope("encoder"):  # the names label the parts in eval/bench_pipeline.py --profile
+        feats = pipe.source.keyframe_features(frame, d.feats)
+    with jax.named_scope("keyframe"):
+        return _keyframe(pipe, params, route, state, frame, feats, d.T_track, d.index, d.dec.culling_enabled, d.confidence)
 
 
 def tracking_branch(pipe: Pipeline, params: MethodParams, route: grp.Route, state: State, frame: FrameData, d: Decision) -> Branch:
