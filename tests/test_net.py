@@ -123,6 +123,36 @@ def test_gru_with_the_context_term_is_the_gru_on_the_concatenated_input(tiny_mod
     np.testing.assert_allclose(ctx_img[0], gru.context(feat), rtol=1e-6, atol=1e-6)
 
 
+def test_the_context_term_takes_its_convolutions_out_of_every_update(tiny_model, rng):
+    # XLA's cost analysis of one GRU step on E edges, the textbook one on [h, x, c]
+    # against the one with the context term: the difference is the context channels'
+    # share of the three gates, 2 flops per multiply-add, over the kernel taps that fall
+    # inside the 5 x 7 map ('same' padding: 13 x 19 of the 15 x 21 row/column taps).
+    gru = tiny_model.update.gru
+    E, hd, ni, nc, h, w = 3, 16, 16, 8, 5, 7
+    H, X, C = (jnp.asarray(rng.normal(size=(E, n, h, w)), jnp.float32) for n in (hd, ni, nc))
+
+    def textbook(gru, H, X, C):
+        def one(h, x, c):
+            hxc = jnp.concatenate([h, x, c])
+            z, r = jax.nn.sigmoid(gru.convz(hxc)), jax.nn.sigmoid(gru.convr(hxc))
+            return (1 - z) * h + z * jnp.tanh(gru.convq(jnp.concatenate([r * h, x, c])))
+
+        return jax.vmap(one)(H, X, C)
+
+    def flops(f, *args):
+        cost = jax.jit(f).lower(*args).compile().cost_analysis()
+        return (cost[0] if isinstance(cost, list) else cost)["flops"]
+
+    ctx = jax.vmap(gru.context)(C)
+    inside = lambda n: sum(min(k, 1) + 1 + min(n - 1 - k, 1) for k in range(n))  # noqa: E731
+    taps = inside(h) * inside(w)
+    assert taps == 13 * 19
+    saved = flops(textbook, gru, H, X, C) - flops(lambda g, a, b, c: jax.vmap(g)(a, b, c), gru, H, X, ctx)
+    assert saved == 3 * 2 * nc * hd * taps * E
+    np.testing.assert_allclose(jax.vmap(gru)(H, X, ctx), textbook(gru, H, X, C), rtol=1e-5, atol=1e-5)
+
+
 @pytest.mark.parametrize("shape", [(44, 56), (40, 60), (4, 64)])
 def test_size_not_divisible_by_8_is_an_error(tiny_model, shape):
     with pytest.raises(JaxlocError, match="not divisible by 8"):
