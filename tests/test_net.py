@@ -98,6 +98,14 @@ def test_shapes_odd_feature_sizes(tiny_model):
     np.testing.assert_allclose(mc, out.confidence.mean(), rtol=1e-5)
 
 
+def _textbook_gru(gru, h, x, c):
+    """The ConvGRU on [h, x, c] with each gate's whole convolution (equinox's own Conv2d
+    on the concatenation): the reference for the step with the context term."""
+    hxc = jnp.concatenate([h, x, c])
+    z, r = jax.nn.sigmoid(gru.convz(hxc)), jax.nn.sigmoid(gru.convr(hxc))
+    return (1 - z) * h + z * jnp.tanh(gru.convq(jnp.concatenate([r * h, x, c])))
+
+
 def test_gru_with_the_context_term_is_the_gru_on_the_concatenated_input(tiny_model, rng):
     # Reference: the textbook ConvGRU on [h, x, c] with each gate's whole convolution
     # (equinox's own Conv2d on the concatenation), against the step that adds the
@@ -107,11 +115,7 @@ def test_gru_with_the_context_term_is_the_gru_on_the_concatenated_input(tiny_mod
     h = jnp.asarray(rng.normal(size=(hd, 5, 7)), jnp.float32)
     x = jnp.asarray(rng.normal(size=(ni, 5, 7)), jnp.float32)
     c = jnp.asarray(rng.normal(size=(nc, 5, 7)), jnp.float32)
-    hxc = jnp.concatenate([h, x, c])
-    z = jax.nn.sigmoid(gru.convz(hxc))
-    r = jax.nn.sigmoid(gru.convr(hxc))
-    q = jnp.tanh(gru.convq(jnp.concatenate([r * h, x, c])))
-    ref = (1 - z) * h + z * q
+    ref = _textbook_gru(gru, h, x, c)
     ctx = gru.context(c)
     assert ctx.shape == (3 * hd, 5, 7)
     np.testing.assert_allclose(ctx[:hd], gru.convz(jnp.concatenate([0 * h, 0 * x, c])), rtol=1e-5, atol=1e-5)
@@ -133,12 +137,7 @@ def test_the_context_term_takes_its_convolutions_out_of_every_update(tiny_model,
     H, X, C = (jnp.asarray(rng.normal(size=(E, n, h, w)), jnp.float32) for n in (hd, ni, nc))
 
     def textbook(gru, H, X, C):
-        def one(h, x, c):
-            hxc = jnp.concatenate([h, x, c])
-            z, r = jax.nn.sigmoid(gru.convz(hxc)), jax.nn.sigmoid(gru.convr(hxc))
-            return (1 - z) * h + z * jnp.tanh(gru.convq(jnp.concatenate([r * h, x, c])))
-
-        return jax.vmap(one)(H, X, C)
+        return jax.vmap(lambda h, x, c: _textbook_gru(gru, h, x, c))(H, X, C)
 
     def flops(f, *args):
         cost = jax.jit(f).lower(*args).compile().cost_analysis()

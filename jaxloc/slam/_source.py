@@ -120,10 +120,9 @@ class LearnedSource(CorrespondenceSource):
         # tracking matches the keyframe's features against the left image's alone; the
         # right image's features and the context are a keyframe's (keyframe_features)
         fmap = self.model.encode_features(frame.left[None])[0]
-        cfg = self.model.cfg
-        h, w = fmap.shape[1:]
-        zeros = lambda c: jnp.zeros((c, h, w), fmap.dtype)  # noqa: E731
-        return _LearnedFeatures(fmap, jnp.zeros_like(fmap), zeros(cfg.hidden_dim), zeros(3 * cfg.hidden_dim))
+        net, ctx = jax.eval_shape(self.model.encode_context, frame.left[None])  # their shapes, nothing computed
+        zeros = lambda s: jnp.zeros(s.shape[1:], s.dtype)  # noqa: E731
+        return _LearnedFeatures(fmap, jnp.zeros_like(fmap), zeros(net), zeros(ctx))
 
     def keyframe_features(self, frame: FrameData, feats: _LearnedFeatures) -> _LearnedFeatures:
         fmap_right = self.model.encode_features(frame.right[None])[0]
