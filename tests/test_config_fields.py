@@ -59,7 +59,7 @@ def test_every_config_field_declares_a_role():
         for f in dataclasses.fields(cls):
             assert f.metadata.get("role") in ROLES, f"{cls.__name__}.{f.name}"
     assert {f.name for f in dataclasses.fields(grp.GrpConfig) if f.metadata["role"] == "route"} == {
-        "spacing_m", "smooth_window_m", "max_points", "direction_distance_m", "max_start_distance_m",
+        "spacing_m", "smooth_window_m", "zigzag_m", "max_points", "direction_distance_m", "max_start_distance_m",
         "swap_check_km", "polyline_precision",
     }  # fmt: skip
 

@@ -217,6 +217,83 @@ def test_prepare_route_headings_and_curvature_on_circle():
         grp.prepare_route(circ, spacing_m=0.5, max_points=64)
 
 
+def _zigzag(n=10, spacing=8.0, amp=0.3, heading_deg=35.0):
+    """A routing service's straight street: vertices `spacing` m apart, alternately
+    `amp` m left and right of the road (x, z), the road at `heading_deg`."""
+    h = math.radians(heading_deg)
+    fwd, right = np.array([math.sin(h), math.cos(h)]), np.array([math.cos(h), -math.sin(h)])
+    k = np.arange(n)
+    return k[:, None] * spacing * fwd + (amp * np.where(k % 2, 1.0, -1.0))[:, None] * right
+
+
+def _chord_distance(p, a, b):
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def test_zigzags_are_dropped_and_curves_and_corners_kept():
+    zz = _zigzag()
+    kept, merged = grp.drop_zigzags(zz, 1.0)
+    # every interior vertex turns against its neighbours and is within 2 x 0.3 m of their chord
+    assert len(kept) == 2 and merged.all()
+    np.testing.assert_array_equal(kept[[0, -1]], zz[[0, -1]])
+    for p in zz:  # every dropped vertex stays within the tolerance of the line that replaced it
+        assert min(_chord_distance(p, a, b) for a, b in zip(kept[:-1], kept[1:])) <= 1.0 + 1e-9
+    # the heading of the result is the road's to within atan(2 x 0.3 / 24 m)
+    d = np.diff(kept, axis=0)
+    np.testing.assert_allclose(np.degrees(np.arctan2(d[:, 0], d[:, 1])), 35.0, atol=math.degrees(math.atan(0.6 / 72.0)))
+    # a zig-zag wider than the tolerance is geometry: kept
+    assert len(grp.drop_zigzags(_zigzag(amp=0.6), 1.0)[0]) == 10
+    # a densely drawn curve turns one way throughout: every vertex kept, at any spacing
+    a = np.linspace(0.0, np.pi / 2, 40)
+    arc = 12.0 * np.stack([1 - np.cos(a), np.sin(a)], 1)
+    np.testing.assert_array_equal(grp.drop_zigzags(arc, 1.0)[0], arc)
+    # a corner (an L of two straight legs) and its legs' collinear vertices: nothing turns back
+    corner = np.array([[0.0, 0.0], [0.0, 10.0], [0.0, 20.0], [0.2, 30.0], [10.0, 30.0], [20.0, 30.0]])
+    np.testing.assert_array_equal(grp.drop_zigzags(corner, 1.0)[0], corner)
+    # tolerance 0 drops nothing
+    np.testing.assert_array_equal(grp.drop_zigzags(zz, 0.0)[0], zz)
+
+
+def test_route_heading_sigma_is_the_chords_of_noisy_vertices():
+    eps = 0.5
+    route = grp.prepare_route(_zigzag(), 0.5, 6.0, zigzag_m=eps)
+    kept, merged = grp.drop_zigzags(_zigzag(), 2 * eps)
+    n = int(route.count)
+    sigma = np.asarray(route.heading_sigma[:n])
+    L = np.linalg.norm(np.diff(kept, axis=0), axis=1)
+    # closed form on the chords that replaced dropped vertices, atan(sqrt(2) eps / L)
+    expect = np.where(merged, np.arctan(math.sqrt(2.0) * eps / L), 0.0)
+    assert set(np.round(sigma, 6)) <= set(np.round(expect.astype(np.float32), 6))
+    np.testing.assert_allclose(sigma[n // 2], expect[np.searchsorted(np.cumsum(L), np.asarray(route.s[n // 2]) * np.sum(L) / float(route.s[n - 1]))], rtol=1e-6)
+    # the smoothed route's heading stays within it of the road's (35 deg)
+    psi = np.degrees(np.asarray(route.heading[:n]))
+    assert np.abs(psi - 35.0).max() <= math.degrees(math.atan(0.6 / L.min())) + 0.05
+    # without de-zig-zagging the chords turn by +-4 deg and the route claims to be exact
+    raw = grp.prepare_route(_zigzag(), 0.5, 6.0)
+    assert np.abs(np.degrees(np.asarray(raw.heading[: int(raw.count)])) - 35.0).max() > 3.5
+    np.testing.assert_array_equal(np.asarray(raw.heading_sigma), 0.0)
+    # alignment moves and scales the route: a ratio of lengths stays
+    moved = grp.align_route(route, grp.GroundAlignment.from_start(route.points[0], 0.0, jnp.array([3.0, -2.0]), 0.7, 1.3))
+    np.testing.assert_array_equal(np.asarray(moved.heading_sigma), np.asarray(route.heading_sigma))
+
+
+def test_route_fix_heading_sigma_adds_the_routes_in_quadrature():
+    params = grp.RoutePriorConfig(enabled=True).to_params()
+    route = grp.prepare_route(_zigzag(), 0.5, 6.0, zigzag_m=0.5)
+    n = int(route.count)
+    i = n // 2
+    p, h = route.points[i], route.heading[i]
+    fix = grp.route_fix(params, route, p, h)
+    rs = float(jnp.interp(fix.s, route.s, route.heading_sigma))
+    assert rs > 0
+    np.testing.assert_allclose(float(fix.heading_sigma), math.hypot(float(params.sigma_heading_rad), rs), rtol=1e-6)
+    # an exact route: the prior's own sigma, to the bit
+    exact = grp.prepare_route(np.array([[0.0, 0.0], [0.0, 50.0]]), 0.5, 6.0)
+    fix = grp.route_fix(params, exact, jnp.array([0.3, 20.0]), jnp.asarray(0.01))
+    assert float(fix.heading_sigma) == float(params.sigma_heading_rad)
+
+
 def test_route_at_interpolates_and_extends_past_the_end():
     xy = np.array([[0.0, 0.0], [0.0, 10.0]])
     route = grp.prepare_route(xy, 0.5, 0.0, 32)

@@ -10,6 +10,7 @@ its heading error, and the ATE of MDS is that drift.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -226,3 +227,102 @@ def test_a_wrong_route_does_no_harm_to_a_vo_short_of_the_bend(under_world, under
     err, _ = _run(under_world, RP_H, _route(fault))
     print(f"{fault}: MDS {under_mds_ate:.3f} m, MDS+RP+H {err:.3f} m")
     assert err <= 1.05 * under_mds_ate
+
+
+# --- a routing service's zig-zag polyline, a VO in rain ------------------------------
+#
+# A straight street drawn as a routing service draws it: vertices every 8 m, alternately
+# 0.3 m left and right of the road, so that its chords turn by ±4.3° where the road does
+# not (the KITTI clip's route: ±4°). The VO drifts in yaw as above and sees through rain:
+# its confidence is 0.05 of the oracle's (the learned network's in heavy rain is ~0.02,
+# in clear weather ~0.05-0.1: configs/mds_rp_h.yaml's calibrated bounds), so the prior
+# weighs 20x more against it. The car keeps its lane with a 0.15 m sway (±1.35°).
+
+ZZ_N, ZZ_CONF, ZZ_SPEED = 96, 0.05, 8.0
+
+
+class WeakSource(slam.CorrespondenceSource):
+    """`inner`'s correspondences with every confidence and depth damping scaled by `c`:
+    the same solution for a VO alone, `c` times the information against a prior."""
+
+    inner: slam.CorrespondenceSource
+    c: float = eqx.field(static=True)
+
+    def features(self, frame):
+        return self.inner.features(frame)
+
+    def init_edges(self, feats_i, feats_j, is_stereo, ii):
+        return self.inner.init_edges(feats_i, feats_j, is_stereo, ii)
+
+    def update(self, edges, coords1, target):
+        edges, rev = self.inner.update(edges, coords1, target)
+        return edges, eqx.tree_at(lambda r: (r.confidence, r.eta), rev, (rev.confidence * self.c, rev.eta * self.c))
+
+
+def _street_poses(n):
+    out = []
+    for k in range(n):
+        z = ZZ_SPEED * k / FPS
+        w = 2 * math.pi / 40.0  # the sway: 0.15 m, a 40 m period
+        psi = math.atan(0.15 * w * math.cos(w * z))
+        out.append(jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_y_radians(psi), jnp.array([0.15 * math.sin(w * z), 0.0, z])))
+    return out
+
+
+@pytest.fixture(scope="module")
+def street_world():
+    rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
+    rf = rig.downsampled(8)
+    poses = _street_poses(ZZ_N)
+    inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
+    left, right = textures(ZZ_N, H, W)
+    frames = slam.FrameData(
+        left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(ZZ_N, dtype=jnp.float32) / FPS,
+        present=jnp.ones(ZZ_N, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
+    )  # fmt: skip
+    vo = _drifted(poses, DRIFT)
+    oracle = TrajectoryOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), jnp.stack([T.wxyz_xyz for T in vo]), FPS)
+    gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
+    return rig, WeakSource(oracle, ZZ_CONF), frames, gt
+
+
+def _street_route(zigzag: bool, zigzag_m: float):
+    length = ZZ_SPEED * ZZ_N / FPS + 20.0
+    if not zigzag:  # the road's centreline, LANE left of the car
+        return grp.prepare_route(np.stack([np.full(200, -LANE), np.linspace(0.0, length, 200)], 1), 0.5, 6.0, max_points=512)
+    z = np.arange(0.0, length, 8.0)
+    xy = np.stack([-LANE + 0.3 * np.where(np.arange(len(z)) % 2, 1.0, -1.0), z], 1)
+    return grp.prepare_route(xy, 0.5, 6.0, max_points=512, zigzag_m=zigzag_m)
+
+
+RP_STREET = dataclasses.replace(RP_H, heuristics=MDS.heuristics)  # the prior alone
+
+
+@pytest.fixture(scope="module")
+def street_centreline_ate(street_world):
+    return _run(street_world, RP_STREET, _street_route(False, 0.0))[0]
+
+
+def test_a_zigzag_route_is_the_road_once_its_zigzags_are_dropped(street_world, street_centreline_ate):
+    # the route as drawn: the prior holds each pose to chords 4.3 deg off the road
+    raw, _ = _run(street_world, RP_STREET, _street_route(True, 0.0))
+    # de-zig-zagged (the configs' grp.zigzag_m, 0.5 m): the chord of the whole street
+    dezz, o = _run(street_world, RP_STREET, _street_route(True, 0.5))
+    print(f"route prior on the centreline {street_centreline_ate:.3f} m; on the zig-zag route as drawn {raw:.3f} m, de-zig-zagged {dezz:.3f} m")
+    assert raw > 3.0 * street_centreline_ate  # this world is one where the zig-zags derail it
+    assert dezz <= 1.05 * street_centreline_ate and o["prior_on"].mean() > 0.9
+
+
+WEAK_XFAIL = pytest.mark.xfail(
+    strict=True,
+    reason="against a VO whose correspondences say little (confidence 0.05) the cross-track residual shortens "
+    "the steps instead of turning the window (a yaw drift curves the VO's path off the road; shorter steps put it "
+    "back nearer): the estimated street is ~20 % short and the prior costs +37 % ATE here even on the exact centreline",
+)
+
+
+@WEAK_XFAIL
+def test_the_route_prior_does_no_harm_to_a_weak_drifting_vo(street_world, street_centreline_ate):
+    mds, _ = _run(street_world, MDS, grp.empty_route())
+    print(f"MDS {mds:.3f} m, route prior on the centreline {street_centreline_ate:.3f} m")
+    assert street_centreline_ate <= 1.05 * mds

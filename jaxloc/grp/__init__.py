@@ -83,6 +83,7 @@ from jaxloc.grp._readers import decode_polyline as decode_polyline, read_route_l
 from jaxloc.grp._route import (
     Route as Route,
     densify as densify,
+    drop_zigzags as drop_zigzags,
     prepare_route as prepare_route,
     route_at as route_at,
     route_headings as route_headings,

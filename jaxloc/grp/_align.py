@@ -89,6 +89,7 @@ def align_route(route: Route, alignment: GroundAlignment) -> Route:
         heading=heading.astype(route.heading.dtype),
         s=(route.s * alignment.scale).astype(route.s.dtype),
         curvature=(route.curvature / alignment.scale).astype(route.curvature.dtype),
+        heading_sigma=route.heading_sigma,  # a ratio of lengths: unchanged by the similarity
         count=route.count,
     )
 

@@ -77,6 +77,15 @@ class GrpConfig:
 
     - `spacing_m`: densified point spacing, at most this (m). The GRP matches to this resolution.
     - `smooth_window_m`: moving-average window length along the route (m); 0 disables.
+    - `zigzag_m`: how far off the road a route's vertex may be drawn (m). Where the
+      polyline turns back and forth, vertices within twice this of their neighbours'
+      chord are dropped before densifying, and the chord that replaces them is the route's
+      heading there, uncertain by ``atan(√2 · zigzag_m / L)`` for a chord of length L
+      (:func:`jaxloc.grp.prepare_route`). A routing service's polyline of a straight
+      street zig-zags by a few decimetres at vertices a few metres apart (±4° of
+      heading where the road turns by 1°); half a metre, a fraction of a lane, is
+      drawing noise, not road geometry. Curves and corners (turns of one sign) are
+      kept. 0: the vertices are exact.
     - `max_points`: padded route length N (static shape); 0 = the next power of two
       ≥ the route's own length (≥ 256).
     - `direction_distance_m`: the route's initial direction is the chord from its start
@@ -97,6 +106,7 @@ class GrpConfig:
     keep_lateral_offset: bool = param_field(True)
     spacing_m: float = route_field(0.5)
     smooth_window_m: float = route_field(6.0)
+    zigzag_m: float = route_field(0.5)
     max_points: int = route_field(0)
     direction_distance_m: float = route_field(10.0)
     max_start_distance_m: float = route_field(50.0)
@@ -118,6 +128,8 @@ class GrpConfig:
             raise ValueError(f"spacing_m must be in (0, 5] m, got {self.spacing_m}")
         if self.smooth_window_m < 0.0:
             raise ValueError(f"smooth_window_m must be >= 0, got {self.smooth_window_m}")
+        if not 0.0 <= self.zigzag_m <= 10.0:
+            raise ValueError(f"zigzag_m must be in [0, 10] m, got {self.zigzag_m}")
         if self.max_points < 0 or (0 < self.max_points < 2):
             raise ValueError(f"max_points must be 0 (auto) or >= 2, got {self.max_points}")
         if self.polyline_precision not in (0, 5, 6):

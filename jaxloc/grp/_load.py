@@ -82,7 +82,7 @@ class LoadedRoute(NamedTuple):
 def empty_route(size: int = 2, dtype=jnp.float32) -> Route:
     """A route with no valid points (count 0): the GRP never predicts with it (MDS runs)."""
     z = jnp.zeros(size, dtype)
-    return Route(jnp.zeros((size, 2), dtype), z, z, z, jnp.asarray(0, jnp.int32))
+    return Route(jnp.zeros((size, 2), dtype), z, z, z, z, jnp.asarray(0, jnp.int32))
 
 
 def check_route_start(
@@ -157,7 +157,7 @@ def load_route(
     projection = LocalProjection(*(start_latlon if start_latlon is not None else (latlon[0, 0], latlon[0, 1])))
     local = projection.to_local(latlon)
     try:
-        route = prepare_route(local, cfg.spacing_m, cfg.smooth_window_m, cfg.max_points)
+        route = prepare_route(local, cfg.spacing_m, cfg.smooth_window_m, cfg.max_points, zigzag_m=cfg.zigzag_m)
     except ValueError as e:
         raise JaxlocError(path, str(e)) from None
     n = int(route.count)

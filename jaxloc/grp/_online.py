@@ -201,7 +201,10 @@ class RouteFix(eqx.Module):
     () pose heading minus route heading, wrapped (rad); `heading_allowance` () the
     heading error expected of a car on the route after the bend behind it, `turn_drift`
     × the route's heading change over the last `turn_memory_m` (rad), not credited
-    inside a bend (see :class:`RoutePriorConfig`); `found` () a route point within the heading and distance
+    inside a bend (see :class:`RoutePriorConfig`); `heading_sigma` () the standard
+    deviation of the heading residual: `sigma_heading_rad` and the route's own heading
+    error (:class:`Route`'s `heading_sigma`) in quadrature;
+    `found` () a route point within the heading and distance
     gates exists; `at_end` () the foot point is within the end margin of the route's
     last point (the car may have run off it).
     """
@@ -212,6 +215,7 @@ class RouteFix(eqx.Module):
     lateral: Float[Array, ""]
     heading_error: Float[Array, ""]
     heading_allowance: Float[Array, ""]
+    heading_sigma: Float[Array, ""]
     found: Bool[Array, ""]
     at_end: Bool[Array, ""]
 
@@ -223,9 +227,9 @@ def off_route_heading(params: RoutePriorParams, fix: RouteFix) -> Bool[Array, "*
 
 
 def heading_excess(params: RoutePriorParams, fix: RouteFix) -> Float[Array, "*batch"]:
-    """The heading error beyond what the bend behind explains, in units of
-    `sigma_heading_rad`: what the robust loss weighs (zero within `heading_allowance`)."""
-    return jnp.maximum(jnp.abs(fix.heading_error) - fix.heading_allowance, 0.0) / params.sigma_heading_rad
+    """The heading error beyond what the bend behind explains, in units of the
+    residual's `heading_sigma`: what the robust loss weighs (zero within `heading_allowance`)."""
+    return jnp.maximum(jnp.abs(fix.heading_error) - fix.heading_allowance, 0.0) / fix.heading_sigma
 
 
 def route_fix(
@@ -252,6 +256,7 @@ def route_fix(
     # fades in as the route straightens
     fade = params.sigma_heading_rad**2 / (params.sigma_heading_rad**2 + spread**2)
     allowance = params.turn_drift * jnp.abs(psi_s - psi_at(-params.turn_memory_m)) * fade
+    route_sigma = jnp.interp(s, route.s, route.heading_sigma)
     return RouteFix(
         foot=foot,
         heading=psi_s,
@@ -259,6 +264,8 @@ def route_fix(
         lateral=lateral,
         heading_error=wrap_angle(heading - psi_s),
         heading_allowance=allowance,
+        # where the route's vertices are exact this is sigma_heading_rad to the bit
+        heading_sigma=jnp.where(route_sigma > 0, jnp.sqrt(params.sigma_heading_rad**2 + route_sigma**2), params.sigma_heading_rad),
         found=found,
         at_end=s >= route.s[last] - params.end_margin_m,
     )

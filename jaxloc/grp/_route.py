@@ -7,6 +7,7 @@ keeps the handedness, so a heading measured from +z toward +x is a compass beari
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import equinox as eqx
@@ -16,7 +17,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from jaxloc.geometry import ground_forward
 
-__all__ = ["Route", "prepare_route", "densify", "smooth", "route_headings", "route_at"]
+__all__ = ["Route", "prepare_route", "drop_zigzags", "densify", "smooth", "route_headings", "route_at"]
 
 
 class Route(eqx.Module):
@@ -30,6 +31,10 @@ class Route(eqx.Module):
       point, *unwrapped* (continuous along the route, so it can be interpolated).
     - `s`: (N,) arc length from the start (m), non-decreasing; padding repeats the end.
     - `curvature`: (N,) signed curvature dψ/ds (1/m), positive for a right turn.
+    - `heading_sigma`: (N,) standard deviation (rad) of the route's own heading: a
+      polyline's heading between two vertices is their chord's, and vertices off the
+      road by ε each turn a chord of length L by ``atan(√2 ε / L)`` (see
+      :func:`prepare_route`).
     - `count`: () number of valid points (≥ 2).
     """
 
@@ -37,6 +42,7 @@ class Route(eqx.Module):
     heading: Float[Array, " N"]
     s: Float[Array, " N"]
     curvature: Float[Array, " N"]
+    heading_sigma: Float[Array, " N"]
     count: Int[Array, ""]
 
     @property
@@ -63,6 +69,89 @@ def _dedupe(xy: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     """Drop consecutive repeated vertices (they have no direction)."""
     keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > tol])
     return xy[keep]
+
+
+def _distance_to_chord(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (m) of points `p` (..., 2) from the segments a–b (broadcast)."""
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def drop_zigzags(xy: np.ndarray, tolerance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The polyline (M, 2) without its zig-zags.
+
+    A vertex where the line turns, while neither neighbour turns the same way, and that
+    lies within `tolerance_m` (m) of its neighbours' chord is drawing noise, not road
+    geometry: it is dropped (the one nearest its chord first, until none is left), and
+    every vertex dropped stays within `tolerance_m` of the chord that replaces it. A
+    curve or a corner drawn with several vertices turns one way at consecutive
+    vertices and is kept whatever their spacing; collinear vertices (no turn) and the
+    end points are kept.
+
+    Returns the kept vertices (K, 2) and, per kept segment (K − 1,), whether it
+    replaced dropped vertices (its heading is then the chord of two noisy vertices).
+    ``tolerance_m <= 0`` drops nothing.
+    """
+    P = _dedupe(np.asarray(xy, np.float64))
+    M = len(P)
+    prev, nxt = np.arange(M) - 1, np.arange(M) + 1
+    alive = np.ones(M, bool)
+    after: list[list[np.ndarray]] = [[] for _ in range(M)]  # dropped vertices between v and nxt[v]
+    version = np.zeros(M, int)
+
+    def turn(v):  # no turn at the end points, nor at collinear ones (float noise)
+        if v <= 0 or v >= M - 1:
+            return 0.0
+        a, b = P[v] - P[prev[v]], P[nxt[v]] - P[v]
+        t = math.atan2(a[0] * b[1] - a[1] * b[0], float(np.dot(a, b)))  # signed: only signs are compared
+        return t if abs(t) > 1e-9 else 0.0
+
+    def candidate(v):  # the distance that ranks v, or None
+        if not (0 < v < M - 1) or not alive[v]:
+            return None
+        t = turn(v)
+        if t == 0.0 or t * turn(prev[v]) > 0.0 or t * turn(nxt[v]) > 0.0:
+            return None  # straight on, or one turn of a curve
+        inside = np.stack([P[v]] + after[prev[v]] + after[v])
+        d = float(np.max(_distance_to_chord(inside, P[prev[v]], P[nxt[v]])))
+        return d if d <= tolerance_m else None
+
+    heap: list[tuple[float, int, int]] = []
+
+    def push(v):
+        version[v] += 1
+        d = candidate(v)
+        if d is not None:
+            heapq.heappush(heap, (d, v, int(version[v])))
+
+    if tolerance_m > 0.0:
+        for v in range(1, M - 1):
+            push(v)
+    while heap:  # the vertex nearest its chord first (the first of equals)
+        _, v, ver = heapq.heappop(heap)
+        if ver != version[v] or not alive[v]:
+            continue
+        p, n = prev[v], nxt[v]
+        after[p] = after[p] + [P[v]] + after[v]
+        nxt[p], prev[n], alive[v] = n, p, False
+        for u in (prev[p], p, n, nxt[n]):  # the turns and chords a drop changes
+            if 0 < u < M - 1 and alive[u]:
+                push(u)
+    keep = np.flatnonzero(alive)
+    return P[keep].copy(), np.array([len(after[v]) > 0 for v in keep[:-1]], bool)
+
+
+def _chord_sigma(vertices: np.ndarray, merged: np.ndarray, s_dense: np.ndarray, tolerance_m: float) -> np.ndarray:
+    """The route's heading σ (rad) at each arc length of `s_dense` (a resampling of
+    polyline `vertices`, mapped onto it by proportion: smoothing shortens it slightly):
+    ``atan(√2 ε / L)`` on a segment of length L that replaced dropped vertices
+    (`merged`), ε = `tolerance_m`; zero on the others (drawn as the road runs)."""
+    s_v = _arc_length(vertices)
+    seg = np.maximum(np.diff(s_v), 1e-9)
+    u = np.asarray(s_dense, np.float64) * (s_v[-1] / max(float(s_dense[-1]), 1e-12))
+    k = np.clip(np.searchsorted(s_v, u, side="right") - 1, 0, len(seg) - 1)
+    return np.where(merged[k], np.arctan(math.sqrt(2.0) * max(tolerance_m, 0.0) / seg[k]), 0.0)
 
 
 def densify(xy: np.ndarray, spacing_m: float) -> np.ndarray:
@@ -107,18 +196,34 @@ def route_headings(xy: np.ndarray) -> np.ndarray:
 
 
 def prepare_route(
-    xy: np.ndarray, spacing_m: float = 0.5, smooth_window_m: float = 6.0, max_points: int = 0, dtype=jnp.float32
+    xy: np.ndarray,
+    spacing_m: float = 0.5,
+    smooth_window_m: float = 6.0,
+    max_points: int = 0,
+    dtype=jnp.float32,
+    zigzag_m: float = 0.0,
 ) -> Route:
-    """Densify, smooth and pad a ground polyline (M, 2) ``(x, z)`` (m) into a :class:`Route`.
+    """De-zig-zag, densify, smooth and pad a ground polyline (M, 2) ``(x, z)`` (m) into a
+    :class:`Route`.
 
-    The route is densified to `spacing_m`, smoothed by a moving average `smooth_window_m`
-    long, re-densified (smoothing shortens corners), and padded to `max_points` (0 =
-    next power of two ≥ its length, at least 256). Raises ``ValueError`` for fewer than
-    two distinct points or when the route needs more than `max_points`.
+    A routing service draws a straight street as a zig-zag of vertices a few metres
+    apart, each off the road by a few decimetres, and their chords turn by several
+    degrees where the road does not. With vertices off the road by up to `zigzag_m`,
+    the vertices of such zig-zags within twice that of their neighbours' chord are
+    dropped (:func:`drop_zigzags`); the chords that replace them
+    are the route's headings there, uncertain by `heading_sigma` = ``atan(√2 · zigzag_m /
+    L)`` for a chord of length L (0 elsewhere, and everywhere with `zigzag_m` 0). The
+    route is then densified to `spacing_m`, smoothed by a moving average
+    `smooth_window_m` long, re-densified (smoothing shortens corners), and padded to
+    `max_points` (0 = next power of two ≥ its length, at least 256). Raises
+    ``ValueError`` for fewer than two distinct points or when the route needs more than
+    `max_points`.
     """
     xy = _dedupe(np.asarray(xy, np.float64))
     if len(xy) < 2:
         raise ValueError("a route needs at least 2 distinct points")
+    # a vertex off the road by ε between two off it by ε the other way is 2ε from their chord
+    xy, merged = drop_zigzags(xy, 2.0 * zigzag_m)
     dense = densify(xy, spacing_m)
     window = int(round(smooth_window_m / spacing_m)) | 1  # odd
     if window > 1:
@@ -133,12 +238,14 @@ def prepare_route(
     s = _arc_length(dense)
     heading = route_headings(dense)
     curvature = np.gradient(heading, s, edge_order=2 if n >= 3 else 1)
+    sigma = _chord_sigma(xy, merged, s, zigzag_m)
     pad = size - n
     return Route(
         points=jnp.asarray(np.concatenate([dense, np.repeat(dense[-1:], pad, 0)]), dtype),
         heading=jnp.asarray(np.concatenate([heading, np.full(pad, heading[-1])]), dtype),
         s=jnp.asarray(np.concatenate([s, np.full(pad, s[-1])]), dtype),
         curvature=jnp.asarray(np.concatenate([curvature, np.zeros(pad)]), dtype),
+        heading_sigma=jnp.asarray(np.concatenate([sigma, np.full(pad, sigma[-1])]), dtype),
         count=jnp.asarray(n, jnp.int32),
     )
 

@@ -240,7 +240,7 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
     # cross-track residual would pull it along its own track, so it is weighted by the
     # robust weight of the whole heading error too (a route shifted across a bend reads
     # as a heading error there, and would otherwise drag the window sideways)
-    agree = ba.robust_weight(fix.heading_error / rp.sigma_heading_rad, rp.robust_scale, pipe.prior.robust)
+    agree = ba.robust_weight(fix.heading_error / fix.heading_sigma, rp.robust_scale, pipe.prior.robust)
 
     def weight(w_irls, sigma):
         return jnp.where(on, jnp.sqrt(info * w_irls) / sigma, 0.0)
@@ -254,7 +254,7 @@ def _route_prior(pipe: Pipeline, params: MethodParams, route: grp.Route, align: 
         anchor = jaxlie.SE3(jnp.broadcast_to(anchor.wxyz_xyz, T.wxyz_xyz.shape))
     w_lat = agree * ba.robust_weight(e_lat, rp.robust_scale, pipe.prior.robust)
     prior = ba.make_route_prior(
-        fix.foot + align.offset[..., None] * right, tangent, weight(w_lat, rp.sigma_lateral_m), weight(w_head, rp.sigma_heading_rad),
+        fix.foot + align.offset[..., None] * right, tangent, weight(w_lat, rp.sigma_lateral_m), weight(w_head, fix.heading_sigma),
         anchor, w_anchor,
     )  # fmt: skip
     return prior, on
