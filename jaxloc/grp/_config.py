@@ -83,7 +83,7 @@ class GrpConfig:
       heading there, uncertain by ``atan(√2 · zigzag_m / L)`` for a chord of length L
       (:func:`jaxloc.grp.prepare_route`). A routing service's polyline of a straight
       street zig-zags by a few decimetres at vertices a few metres apart (±4° of
-      heading where the road turns by 1°); half a metre, a fraction of a lane, is
+      heading where the road turns by less than 1.5°); half a metre, a fraction of a lane, is
       drawing noise, not road geometry. Curves and corners (turns of one sign) are
       kept. 0: the vertices are exact.
     - `max_points`: padded route length N (static shape); 0 = the next power of two
