@@ -132,7 +132,12 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
         (
             "kitti_clip_route_prior_turn_allowance_repeats5.csv",
             "MDS+RP",
-            "MDS+RP, learned, 96×320 (with the turn allowance; rows: `docs/results/kitti_clip_route_prior_turn_allowance_repeats5.csv`)",
+            "MDS+RP, learned, 96×320, the route as drawn (with the turn allowance; rows: `docs/results/kitti_clip_route_prior_turn_allowance_repeats5.csv`)",
+        ),
+        (
+            "kitti_clip_route_prior_zigzag_repeats5.csv",
+            "MDS+RP",
+            "**MDS+RP, learned, 96×320, the route de-zig-zagged** (rows: `docs/results/kitti_clip_route_prior_zigzag_repeats5.csv`)",
         ),
         ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 (`--set height=192 --set width=640`)"),
     ):
