@@ -110,22 +110,28 @@ def _under_turned(poses, gain):
     return out
 
 
-def make_world(n=N, under_turn=None):
-    """(rig, source, frames, ground truth) of the drive's first `n` frames; the source
-    drifts in yaw at DRIFT, or with `under_turn` turns by that fraction of every turn."""
+def _oracle_world(poses, vo):
+    """(rig, source, frames, ground truth) of the true `poses` on the analytic world, the
+    source following the trajectory `vo` instead."""
+    n = len(poses)
     rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
     rf = rig.downsampled(8)
-    poses = drive(n, FPS)
     inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
     left, right = textures(n, H, W)
     frames = slam.FrameData(
         left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(n, dtype=jnp.float32) / FPS,
         present=jnp.ones(n, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
     )  # fmt: skip
-    vo = _drifted(poses, DRIFT) if under_turn is None else _under_turned(poses, under_turn)
     source = TrajectoryOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), jnp.stack([T.wxyz_xyz for T in vo]), FPS)
     gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
     return rig, source, frames, gt
+
+
+def make_world(n=N, under_turn=None):
+    """(rig, source, frames, ground truth) of the drive's first `n` frames; the source
+    drifts in yaw at DRIFT, or with `under_turn` turns by that fraction of every turn."""
+    poses = drive(n, FPS)
+    return _oracle_world(poses, _drifted(poses, DRIFT) if under_turn is None else _under_turned(poses, under_turn))
 
 
 @pytest.fixture(scope="module")
@@ -271,18 +277,8 @@ def _street_poses(n):
 
 @pytest.fixture(scope="module")
 def street_world():
-    rig = g.StereoRig(g.Pinhole(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5), 0.24, H, W)
-    rf = rig.downsampled(8)
     poses = _street_poses(ZZ_N)
-    inv = np.stack([scene_invdepth(T, rf.cam, H // 8, W // 8) for T in poses])
-    left, right = textures(ZZ_N, H, W)
-    frames = slam.FrameData(
-        left=jnp.asarray(left), right=jnp.asarray(right), t=jnp.arange(ZZ_N, dtype=jnp.float32) / FPS,
-        present=jnp.ones(ZZ_N, bool), gt_pose=jnp.stack([T.wxyz_xyz for T in poses]).astype(jnp.float32), gt_invdepth=jnp.asarray(inv),
-    )  # fmt: skip
-    vo = _drifted(poses, DRIFT)
-    oracle = TrajectoryOracle(slam.OracleSource(rig=rf, eta=jnp.asarray(1e-3, jnp.float32)), jnp.stack([T.wxyz_xyz for T in vo]), FPS)
-    gt = Trajectory.from_matrices(np.asarray(frames.t, np.float64), np.stack([np.asarray(T.as_matrix()) for T in poses]))
+    rig, oracle, frames, gt = _oracle_world(poses, _drifted(poses, DRIFT))
     return rig, WeakSource(oracle, ZZ_CONF), frames, gt
 
 
