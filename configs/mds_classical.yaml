@@ -7,9 +7,7 @@
 # Everything else is MDS (the code defaults, see mds.yaml).
 name: MDS (classical)
 source: classical
-# 192x640: on KITTI 0.083 m clear / 0.286 m heavy rain, against 0.429 / 0.890 m at 96x320
-height: 192
-width: 640
+# at the default 192x640: on KITTI 0.083 m clear / 0.286 m heavy rain, against 0.429 / 0.890 m at 96x320
 frontend:
   edge_radius: 1  # DIS matches fail over two keyframes at 10 Hz driving (KITTI: 0.39 m vs 0.47 m)
   track_iters: 1

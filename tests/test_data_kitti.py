@@ -216,3 +216,36 @@ def test_info_reports_kitti_clip(kitti, capsys):
     np.testing.assert_allclose(info["duration_s"], 5.0)
     rows = np.loadtxt(kitti / "poses.txt").reshape(-1, 3, 4)
     np.testing.assert_allclose(info["gt_path_length_m"], np.linalg.norm(np.diff(rows[:, :, 3], axis=0), axis=1).sum(), rtol=1e-6)
+
+
+def test_working_size_never_enlarges_and_runs_record_it(tmp_path):
+    """A method's working size shrinks frames to the config's size, never enlarges them
+    (each side at most the frames' own, in multiples of 8), and a run on smaller frames
+    records the size it ran at; `enlarge` restores the enlarging."""
+    import dataclasses
+
+    from jaxloc.errors import JaxlocError
+    from jaxloc.slam import MethodConfig, fit_to_sequence, open_for_method
+
+    cfg = MethodConfig()
+    assert (cfg.height, cfg.width) == (192, 640)
+    cases = {(376, 1241): (192, 640), (96, 320): (96, 320), (100, 330): (96, 328), (150, 1000): (144, 640), (480, 752): (192, 640), (9, 9): (16, 16)}
+    for native, want in cases.items():
+        assert cfg.working_size(*native) == want, native
+    assert dataclasses.replace(cfg, enlarge=True).working_size(96, 320) == (192, 640)
+
+    root = write_kitti_dir(tmp_path / "small", n=2, h=100, w=330)
+    seq = open_for_method(root, cfg)
+    assert (seq.height, seq.width) == (96, 328)
+    native = open_sequence(root).frame(1)[0]
+    np.testing.assert_allclose(seq.frame(1)[0], cv2.resize(native, (328, 96), interpolation=cv2.INTER_AREA), atol=1e-6)
+    exact = write_kitti_dir(tmp_path / "exact", n=2, h=96, w=320)  # a rendered drive's size: read as it is
+    np.testing.assert_array_equal(open_for_method(exact, cfg).frame(1)[0], open_sequence(exact).frame(1)[0])
+    fitted = fit_to_sequence(cfg, seq)
+    assert (fitted.height, fitted.width) == (96, 328) and dataclasses.replace(fitted, height=192, width=640) == cfg
+    big = open_for_method(root, dataclasses.replace(cfg, enlarge=True))
+    assert (big.height, big.width) == (192, 640) and fit_to_sequence(dataclasses.replace(cfg, enlarge=True), big).height == 192
+    # opened at the config's own size: allowed as before; at any third size: an error naming both
+    assert fit_to_sequence(cfg, open_sequence(root, size=(192, 640), multiple_of=8)) is cfg
+    with pytest.raises(JaxlocError, match=r"opened at 48x160, config wants 192x640 \(96x328 for its 100x330 frames\)"):
+        fit_to_sequence(cfg, open_sequence(root, size=(48, 160), multiple_of=8))

@@ -23,11 +23,12 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     """The learned MDS on the KITTI clip with frames 20-29 repeating frame 19 (the camera
     stalled for 1 s at ~12 m/s): ATE within 1.75× the run on the real frames (measured
-    with the shipped weights: 0.643 m against 0.396 m; without stall detection 3.51 m,
-    8.9×). The bound is the spread's, not one run's: over 5 perturbed runs (`jaxloc eval
-    --repeats 5`) the stalled clip scores 0.35-0.64 m against the real clip's 0.38-0.47 m
-    (worst over best: 1.68×), and 3.34-3.55 m with `frontend.stall_max_diff: 0`
-    (docs/results.md, "Real images"). A stall from frame 1 on is not covered: the motion
+    with the shipped config at 192×640: 0.099 m against 0.083 m, 1.20×; at 96×320 without
+    the reweighting 0.643 m against 0.396 m, and without stall detection 3.51 m, 8.9×).
+    The bound is the spread's, not one run's: at 96×320, over 5 perturbed runs (`jaxloc
+    eval --repeats 5`), the stalled clip scored 0.35-0.64 m against the real clip's
+    0.38-0.47 m (worst over best: 1.68×), and 3.34-3.55 m with `frontend.stall_max_diff:
+    0` (docs/results.md, "Real images"). A stall from frame 1 on is not covered: the motion
     model has seen no motion yet, so it cannot carry the pose."""
     from jaxloc.slam import load_method_config
     from jaxloc.slam import open_for_method, run_method
@@ -53,7 +54,8 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     # configs/mds.yaml`; bitwise equal on the machine that wrote it. Another CPU's vector
     # code moves it: on a second 2-core machine of the same kind (Xeon at 2.0 GHz) the same
     # code gave frames 16-50 up to 2.0e-4 m off (ATE equal to 6 digits), so the bound is
-    # 1e-3 m; other weights move it by decimetres (ATE 0.685 m with small.eqx, 0.396 now).
+    # 1e-3 m; other weights or sizes move it by decimetres (ATE 0.685 m with small.eqx at
+    # 96×320, 0.396 m with the shipped weights there, 0.083 m at the shipped 192×640).
     ref = read_tum(ROOT / "tests" / "fixtures" / "kitti_clip_mds.tum")
     got = read_tum(tmp_path / "real" / "trajectory.tum")
     np.testing.assert_allclose(got.timestamps, ref.timestamps, atol=1e-9)

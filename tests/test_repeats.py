@@ -117,9 +117,9 @@ def test_readme_real_image_medians_come_from_the_committed_runs():
 
 
 def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
-    """README's kitti_clip rows of the shipped configs at 96×320 and of `configs/mds.yaml`
-    at 192×640, and docs/results.md's `robust_px` rows, are table_one's cells of the
-    committed rows."""
+    """README's kitti_clip rows of the shipped configs (192×640 with the reweighting), of
+    the defaults before (96×320) and of 192×640 without the reweighting, and
+    docs/results.md's `robust_px` rows, are table_one's cells of the committed rows."""
     import pathlib
 
     from jaxloc.evaluate import read_results_csv
@@ -139,12 +139,18 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
             "MDS+RP",
             "**MDS+RP, learned, 96×320, the route de-zig-zagged** (rows: `docs/results/kitti_clip_route_prior_zigzag_repeats5.csv`)",
         ),
-        ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 (`--set height=192 --set width=640`)"),
+        ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 without the reweighting (`--set frontend.robust_px=0`)"),
+        ("kitti_clip_default_192_repeats5.csv", "MDS", "**MDS, learned, the default (`configs/mds.yaml`: 192×640, residual reweighting)**"),
+        ("kitti_clip_default_192_repeats5.csv", "MDS+RP", "**MDS+RP, learned, the default (`configs/mds_rp.yaml`)**"),
+        ("kitti_clip_default_192_repeats5.csv", "MDS+CGRP+H", "MDS+CGRP+H, learned, the default (`configs/mds_cgrp_h.yaml`)"),
     ):
         rows = [r for r in read_results_csv(root / "docs" / "results" / csv_name) if r["sequence"] != "kitti_stalled"]
         assert {r["repeat"] for r in rows} == {0, 1, 2, 3, 4}
         t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
-        assert f"| {label} | {' | '.join(t1[method][:3])} |" in readme, (label, t1[method][:3])
+        cells = t1[method][:3]
+        if label.startswith("**"):
+            cells = [f"**{c}**" for c in cells]
+        assert f"| {label} | {' | '.join(cells)} |" in readme, (label, cells)
     doc = (root / "docs" / "results.md").read_text()
     for v in ("0.3", "1.0"):
         rows = read_results_csv(root / "docs" / "results" / f"kitti_clip_robust_px{v}_repeats5.csv")
@@ -400,3 +406,23 @@ def test_grp_h_with_the_rest_hold_figures_come_from_the_committed_runs():
     figure = f"{np.median(a):.3f} [{a[0]:.3f}–{a[-1]:.3f}] m"
     for doc in ("README.md", "docs/results.md"):
         assert figure in (root / doc).read_text(), (doc, figure)
+
+
+def test_the_default_rows_are_the_config_files_and_the_suite_row_their_runs():
+    """The default's KITTI rows ran the config files as they are (no `--set`), at the
+    192×640 they give KITTI's frames; its suite rows ran `configs/mds.yaml` at the
+    drives' own 96×320, and the README's suite figures are table_one's cells of them."""
+    import pathlib
+
+    from jaxloc.evaluate import read_results_csv
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    kitti = read_results_csv(root / "docs" / "results" / "kitti_clip_default_192_repeats5.csv")
+    assert {r["config"] for r in kitti} == {"configs/mds.yaml", "configs/mds_rp.yaml", "configs/mds_cgrp_h.yaml"}
+    assert len(kitti) == 3 * 3 * 5
+    suite = read_results_csv(root / "docs" / "results" / "synthetic_rain_default_repeats5.csv")
+    assert {r["config"] for r in suite} == {"configs/mds.yaml"} and len(suite) == 5 * 5
+    row = next(line for line in table_one(suite).splitlines() if line.startswith("| MDS |"))
+    cells = [c.strip() for c in row.strip("|").split("|")[1:]]
+    readme = (root / "README.md").read_text()
+    assert f"| MDS, the default now (residual reweighting) | {' | '.join(cells)} |" in readme, cells

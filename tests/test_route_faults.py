@@ -34,9 +34,12 @@ H, W, N, CHUNK, FPS = 64, 192, 64, 32, 16.0
 DRIFT = math.radians(2.0)  # rad/s of yaw drift: 8.0° over the 4 s drive
 LANE = 1.75  # the car drives this far right of the route (the road's centreline)
 
+# The oracle's targets are exact (its drift is a rotation of all of them, not outliers), so
+# nothing is reweighted by its residual (robust_px 0), as when the worlds' figures in
+# docs/results.md were measured.
 MDS = MethodConfig(
     name="MDS-oracle", source="oracle", height=H, width=W, chunk=CHUNK,
-    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1),
+    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1, robust_px=0.0),
     heuristics=HeuristicsConfig(enabled=False, fixed_threshold=0.6),
 )  # fmt: skip
 RP_H = MethodConfig(

@@ -27,8 +27,9 @@ CFG = MethodConfig(
     height=H,
     width=W,
     chunk=CHUNK,
-    # thresholds in 1/8 px of the working image, one tracking round, GRP start always
-    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1, prediction_init="always"),
+    # thresholds in 1/8 px of the working image, one tracking round, GRP start always; the
+    # oracle's targets are exact, so nothing is reweighted by its residual (robust_px 0)
+    frontend=FrontendConfig(buffer_size=5, cull_threshold=0.3, flow_ref_width=0.0, track_rounds=1, prediction_init="always", robust_px=0.0),
     heuristics=HeuristicsConfig(enabled=False, fixed_threshold=0.6),
 )
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+from collections.abc import Callable
 
 from jaxloc.data._euroc import euroc_mav_dir
 from jaxloc.data._sequence import StereoSequence
@@ -57,7 +58,7 @@ def open_sequence(
     start: int = 0,
     stride: int = 1,
     max_frames: int | None = None,
-    size: tuple[int, int] | None = None,
+    size: tuple[int, int] | Callable[[int, int], tuple[int, int]] | None = None,
     scale: float | None = None,
     multiple_of: int = 1,
     noise_sigma: float = 0.0,

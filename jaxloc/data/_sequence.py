@@ -75,10 +75,12 @@ class FrameChunk(NamedTuple):
 
 
 def _target_size(
-    h: int, w: int, size: tuple[int, int] | None, scale: float | None, path: pathlib.Path
+    h: int, w: int, size: tuple[int, int] | Callable[[int, int], tuple[int, int]] | None, scale: float | None, path: pathlib.Path
 ) -> tuple[int, int]:
     if size is not None and scale is not None:
         raise JaxlocError(path, "give either a working size or a scale, not both")
+    if callable(size):
+        size = size(h, w)
     if size is not None:
         hh, ww = (int(v) for v in size)
     elif scale is not None:
@@ -113,8 +115,9 @@ class StereoSequence:
       ``route.geojson`` / ``route.gpx`` / ``route.json`` or None.
 
     **Arguments:** `source` from a loader; `start` (first raw frame), `stride`,
-    `max_frames`; `size` = (height, width) or `scale` for the working resolution
-    (cv2.INTER_AREA when shrinking, bilinear when enlarging); `multiple_of` crops the
+    `max_frames`; `size` = (height, width), or a function of the native (height, width)
+    giving it (:meth:`jaxloc.slam.MethodConfig.working_size`), or `scale` for the working
+    resolution (cv2.INTER_AREA when shrinking, bilinear when enlarging); `multiple_of` crops the
     working image so both sides divide by it (8 for stride-8 feature maps);
     `noise_sigma` > 0 adds Gaussian sensor noise of that standard deviation (intensity in
     [0, 1]) to both native images before resizing, drawn from `noise_seed` and the raw
@@ -129,7 +132,7 @@ class StereoSequence:
         start: int = 0,
         stride: int = 1,
         max_frames: int | None = None,
-        size: tuple[int, int] | None = None,
+        size: tuple[int, int] | Callable[[int, int], tuple[int, int]] | None = None,
         scale: float | None = None,
         multiple_of: int = 1,
         noise_sigma: float = 0.0,

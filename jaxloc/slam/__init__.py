@@ -2,7 +2,7 @@
 GRP anticipation and keyframe heuristics as configured transitions.
 
     cfg = load_method_config("configs/mds_cgrp_h.yaml")
-    seq = jaxloc.data.open_sequence(path, size=(cfg.height, cfg.width), multiple_of=8)
+    seq = open_for_method(path, cfg)                 # at cfg.working_size of its frames
     result = run_sequence(seq, cfg, route)          # streams chunks through one jit
     result.poses                                     # (N, 4, 4) T_world_cam, every frame
 
@@ -27,6 +27,7 @@ from jaxloc.slam._config import (
 from jaxloc.slam._depth import invdepth_at as invdepth_at, read_depth as read_depth, write_depth as write_depth
 from jaxloc.slam._driver import (
     RunResult as RunResult,
+    fit_to_sequence as fit_to_sequence,
     frame_differences as frame_differences,
     make_pipeline as make_pipeline,
     make_source as make_source,

@@ -85,8 +85,9 @@ class FrontendConfig:
     `robust_px`: Cauchy scale (1/8 px) of an iteratively reweighted BA: each target's
     confidence is multiplied by ``1 / (1 + (r / robust_px)²)``, r its distance from the
     coordinates the current poses induce (tracking: from the second round on; the
-    window: at every iteration); 0 = off (the learned source's confidence already
-    down-weights its outliers). `fixed_eta`: depth damping of the sources without a
+    window: at every iteration); 0 = off. 0.1 was chosen on the training video
+    (``kitti_raw_0926_0001`` against ORB-VO's trajectory at 192×640: 0 → 0.283 m, 0.1 →
+    0.201 m; docs/results.md, "The learned VO at 192×640 with residual reweighting"). `fixed_eta`: depth damping of the sources without a
     learned damping head (oracle, classical), a constant of the source.
 
     Numbers (role ``"param"``, arrays in :class:`FrontendParams`): `cull_threshold` —
@@ -125,7 +126,7 @@ class FrontendConfig:
     flow_ref_width: float = static_field(640.0)
     prediction_init: str = static_field("turns")
     keyframe_init: str = static_field("tracked")
-    robust_px: float = static_field(0.0)
+    robust_px: float = static_field(0.1)
     fixed_eta: float = static_field(1e-3)
     cull_threshold: float = param_field(2.4)
     initial_invdepth: float = param_field(0.1)
@@ -187,6 +188,12 @@ class MethodConfig:
       section) or "oracle" (ground-truth flow from a synthetic sequence's depth_0/ and
       poses.txt).
     - `height`, `width`: working resolution (multiples of 8; frames are resized).
+      192×640: on real images the learned VO's error falls with the working size up to
+      there (docs/results.md, "The working size on real images").
+    - `enlarge`: frames smaller than the working size are enlarged to it (true), or
+      each side that is smaller runs at the frames' own size, in a multiple of 8 (false:
+      enlarging adds pixels, not detail, and costs their time; a rendered 96×320 drive
+      runs at 96×320). :meth:`working_size`.
     - `chunk`: frames read and run per call (streaming; memory O(chunk)).
     - `driver`: "scan" (one ``lax.scan`` per chunk), "loop" (the jitted step called per
       frame: XLA:CPU runs convolutions inside while loops far slower) or "auto" (loop on
@@ -196,8 +203,9 @@ class MethodConfig:
     name: str = label_field("MDS")
     source: Literal["learned", "classical", "oracle"] = static_field("learned")
     weights: str = static_field("")
-    height: int = static_field(96)
-    width: int = static_field(320)
+    height: int = static_field(192)
+    width: int = static_field(640)
+    enlarge: bool = static_field(False)
     chunk: int = static_field(32)
     driver: Literal["auto", "scan", "loop"] = static_field("auto")
     frontend: FrontendConfig = dataclasses.field(default_factory=FrontendConfig)
@@ -211,6 +219,22 @@ class MethodConfig:
             raise ValueError(f"height and width must be multiples of 8 and >= 16, got {self.height}x{self.width}")
         if self.chunk < 1:
             raise ValueError(f"chunk must be >= 1, got {self.chunk}")
+
+    def working_size(self, height: int, width: int) -> tuple[int, int]:
+        """The working (height, width) for frames of `height` × `width` pixels: the
+        config's, except that with `enlarge` false no side exceeds the frames' own,
+        rounded down to a multiple of 8 (at least 16). 96×320 frames under a 192×640
+        config run at 96×320, not resized; 376×1241 KITTI frames at 192×640.
+        """
+        if self.enlarge:
+            return self.height, self.width
+        return tuple(v if v <= n else max(16, n // 8 * 8) for v, n in ((self.height, height), (self.width, width)))
+
+    def fitted(self, height: int, width: int) -> "MethodConfig":
+        """This config at the working size it gives frames of `height` × `width`
+        (:meth:`working_size`): what a run on them runs and records."""
+        h, w = self.working_size(height, width)
+        return self if (h, w) == (self.height, self.width) else dataclasses.replace(self, height=h, width=w)
 
     def to_params(self, dtype=jnp.float32) -> MethodParams:
         return MethodParams(

@@ -31,7 +31,7 @@ from jaxloc.slam._rest import ImageHistory, image_growth
 from jaxloc.slam._source import ClassicalSource, CorrespondenceSource, FrameData, LearnedSource, OracleSource
 from jaxloc.slam._step import FrameOutput, Pipeline, State, decide, finish, init_state, keyframe_branch, step, tracking_branch
 
-__all__ = ["make_source", "make_pipeline", "run_frames", "run_sequence", "run_batch", "static_key", "RunResult", "outputs_to_numpy", "frame_data", "frame_differences", "last_frame", "resolve_driver"]
+__all__ = ["make_source", "make_pipeline", "fit_to_sequence", "run_frames", "run_sequence", "run_batch", "static_key", "RunResult", "outputs_to_numpy", "frame_data", "frame_differences", "last_frame", "resolve_driver"]
 
 
 def make_source(cfg: MethodConfig, rig_feat: StereoRig) -> CorrespondenceSource:
@@ -232,7 +232,8 @@ def run_sequence(
 ) -> RunResult:
     """Run the method over a :class:`jaxloc.data.StereoSequence` at the config's resolution.
 
-    `seq` must already be opened at (cfg.height, cfg.width). `on_chunk(times, outputs)`
+    `seq` must already be opened at the config's size or at the working size it gives
+    the sequence's frames (:func:`jaxloc.slam.open_for_method`). `on_chunk(times, outputs)`
     receives the present frames as soon as they are computed — each frame on its own
     with the loop driver (the CPU default), each chunk with the scan driver;
     `on_state(state, n)` the state after each chunk (n frames done; for viewers: the
@@ -245,6 +246,21 @@ def run_sequence(
         on_state=None if on_state is None else (lambda _i, s, n: on_state(s, n)),
         progress=progress,
     )[0]  # fmt: skip
+
+
+def fit_to_sequence(cfg: MethodConfig, seq) -> MethodConfig:
+    """`cfg` at the size `seq` was opened at: the config's own, or the working size it
+    gives the sequence's native frames (:meth:`MethodConfig.working_size`, what
+    :func:`jaxloc.slam.open_for_method` opens). Any other size is an error."""
+    native = (seq.native_rig.height, seq.native_rig.width)
+    size = (seq.height, seq.width)
+    if size == (cfg.height, cfg.width):
+        return cfg
+    fitted = cfg.fitted(*native)
+    if size != (fitted.height, fitted.width):
+        want = f"{cfg.height}x{cfg.width}" + (f" ({fitted.height}x{fitted.width} for its {native[0]}x{native[1]} frames)" if fitted is not cfg else "")
+        raise JaxlocError(seq.path, f"sequence opened at {size[0]}x{size[1]}, config wants {want}")
+    return fitted
 
 
 def run_batch(
@@ -280,9 +296,8 @@ def run_batch(
         raise ValueError("no configs")
     if len({static_key(c) for c in cfgs}) != 1:
         raise JaxlocError(str(seq.path), "configs in one batch differ in resolution, chunk, frontend or source")
+    cfgs = [fit_to_sequence(c, seq) for c in cfgs]
     cfg = cfgs[0]
-    if (seq.height, seq.width) != (cfg.height, cfg.width):
-        raise JaxlocError(seq.path, f"sequence opened at {seq.height}x{seq.width}, config wants {cfg.height}x{cfg.width}")
     b = len(cfgs)
     pipe = pipe if pipe is not None else make_pipeline(cfg, seq.rig)
     params = list(params) if params is not None else [c.to_params() for c in cfgs]

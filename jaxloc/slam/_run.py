@@ -32,15 +32,16 @@ from jaxloc.errors import JaxlocError
 from jaxloc.io import atomic_write_text
 from jaxloc.outputs import FRAME_COLUMNS, frames_csv, trajectory_metrics, write_geojson
 from jaxloc.slam._config import MethodConfig
-from jaxloc.slam._driver import RunResult, run_sequence
+from jaxloc.slam._driver import RunResult, fit_to_sequence, run_sequence
 
 __all__ = ["PARTIAL_NAME", "open_for_method", "resolve_route", "sequence_route", "run_method", "write_outputs"]
 
 PARTIAL_NAME = "trajectory.tum.partial"  # what an interrupted run leaves in its folder
 
 def open_for_method(path, cfg: MethodConfig, **options):
-    """Open a sequence at the method's working resolution (loader warnings pass through)."""
-    return open_sequence(path, size=(cfg.height, cfg.width), multiple_of=8, **options)
+    """Open a sequence at the method's working resolution for its frames
+    (:meth:`MethodConfig.working_size`; loader warnings pass through)."""
+    return open_sequence(path, size=cfg.working_size, multiple_of=8, **options)
 
 
 def resolve_route(seq, cfg: MethodConfig, route_path=None, fallback: bool = False, start_latlon=None):
@@ -205,6 +206,7 @@ def write_outputs(
     """
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    cfg = fit_to_sequence(cfg, seq)  # the size that ran, as run_batch ran it
     o = result.outputs
     est = Trajectory.from_matrices(result.times, result.poses)
     write_tum(out / "trajectory.tum", est)
