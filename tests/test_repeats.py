@@ -137,7 +137,7 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
         (
             "kitti_clip_route_prior_zigzag_repeats5.csv",
             "MDS+RP",
-            "**MDS+RP, learned, 96×320, the route de-zig-zagged** (rows: `docs/results/kitti_clip_route_prior_zigzag_repeats5.csv`)",
+            "MDS+RP, learned, 96×320, the route de-zig-zagged (rows: `docs/results/kitti_clip_route_prior_zigzag_repeats5.csv`)",
         ),
         ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 without the reweighting (`--set frontend.robust_px=0`)"),
         ("kitti_clip_default_192_repeats5.csv", "MDS", "**MDS, learned, the default (`configs/mds.yaml`: 192×640, residual reweighting)**"),
@@ -148,7 +148,7 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
         assert {r["repeat"] for r in rows} == {0, 1, 2, 3, 4}
         t1 = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]] for line in table_one(rows).splitlines()[2:]}
         cells = t1[method][:3]
-        if label.startswith("**"):
+        if label.endswith("**"):  # a bold label: bold cells
             cells = [f"**{c}**" for c in cells]
         assert f"| {label} | {' | '.join(cells)} |" in readme, (label, cells)
     doc = (root / "docs" / "results.md").read_text()
