@@ -3,6 +3,12 @@
 # along-track free; Cauchy loss; off where the car has left the route). No anticipation:
 # keyframes start from the tracked pose as in MDS. See jaxloc.grp.RoutePriorConfig.
 name: MDS+RP
+frontend:
+  # No residual reweighting (the default's 0.1): it lets the prior outvote the images
+  # after a bend. On the routed suite MDS+RP+H with it: night rain 7.40 m against 1.53,
+  # one heavy-rain run 21.4 m (docs/results.md, "The default: 192x640 with residual
+  # reweighting").
+  robust_px: 0.0
 route_prior:
   enabled: true
 heuristics:

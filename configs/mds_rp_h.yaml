@@ -3,6 +3,12 @@
 # infeasible-turn replacement by the constant-velocity prediction) and the rest hold
 # (where the images say the car stands still, the pose is held: no creep at stops).
 name: MDS+RP+H
+frontend:
+  # No residual reweighting (the default's 0.1): it lets the prior outvote the images
+  # after a bend. On the routed suite MDS+RP+H with it: night rain 7.40 m against 1.53,
+  # one heavy-rain run 21.4 m (docs/results.md, "The default: 192x640 with residual
+  # reweighting").
+  robust_px: 0.0
 route_prior:
   enabled: true
 heuristics:

@@ -141,7 +141,12 @@ def test_readme_learned_rows_at_both_resolutions_come_from_the_committed_runs():
         ),
         ("kitti_clip_real_ms_192x640_repeats5.csv", "MDS", "MDS, learned, 192×640 without the reweighting (`--set frontend.robust_px=0`)"),
         ("kitti_clip_default_192_repeats5.csv", "MDS", "**MDS, learned, the default (`configs/mds.yaml`: 192×640, residual reweighting)**"),
-        ("kitti_clip_default_192_repeats5.csv", "MDS+RP", "**MDS+RP, learned, the default (`configs/mds_rp.yaml`)**"),
+        ("kitti_clip_default_192_repeats5.csv", "MDS+RP", "MDS+RP, learned, the default (`configs/mds_rp.yaml`: 192×640, no reweighting)"),
+        (
+            "kitti_clip_rp_robust01_repeats5.csv",
+            "MDS+RP",
+            "MDS+RP, learned, 192×640 with the reweighting (`--set frontend.robust_px=0.1`; rows: `docs/results/kitti_clip_rp_robust01_repeats5.csv`)",
+        ),
         ("kitti_clip_default_192_repeats5.csv", "MDS+CGRP+H", "MDS+CGRP+H, learned, the default (`configs/mds_cgrp_h.yaml`)"),
     ):
         rows = [r for r in read_results_csv(root / "docs" / "results" / csv_name) if r["sequence"] != "kitti_stalled"]

@@ -6,7 +6,7 @@
 #
 #   jaxloc eval --suite eval/suites/synthetic_rain.yaml --out runs/synthetic_rain
 name: synthetic_rain
-description: clear / rain / rain alt route / night rain / heavy rain + large moving objects, 96x320 (the methods run them at that size: frames are never enlarged)
+description: clear / rain / rain alt route / night rain / heavy rain + large moving objects, 96x320 (the methods run them at that size, never enlarging frames)
 configs: [configs/mds.yaml, configs/mds_grp.yaml, configs/mds_grp_h.yaml, configs/mds_cgrp_h.yaml, orb-vo]
 thresholds: [1.2, 1.8, 2.4, 3.0]
 set: []
