@@ -87,8 +87,9 @@ class FrontendConfig:
     coordinates the current poses induce (tracking: from the second round on; the
     window: at every iteration); 0 = off. 0.1 was chosen on the training video
     (``kitti_raw_0926_0001`` against ORB-VO's trajectory at 192×640: 0 → 0.283 m, 0.1 →
-    0.201 m; docs/results.md, "The learned VO at 192×640 with residual reweighting"). `fixed_eta`: depth damping of the sources without a
-    learned damping head (oracle, classical), a constant of the source.
+    0.201 m; docs/results.md, "The learned VO at 192×640 with residual reweighting").
+    `fixed_eta`: depth damping of the sources without a learned damping head (oracle,
+    classical), a constant of the source.
 
     Numbers (role ``"param"``, arrays in :class:`FrontendParams`): `cull_threshold` —
     DROID's rule: after a new keyframe, the one before it is removed when its mean
