@@ -458,16 +458,61 @@ def scope_part(op_name: str) -> str:
 
 def hlo_parts(dump: pathlib.Path) -> dict[tuple[str, str], str]:
     """``(module, instruction)`` → :func:`scope_part` over the optimised HLO modules XLA
-    dumped (``--xla_dump_to``, files ``module_NNNN.<module>.cpu_after_optimizations.txt``)."""
+    dumped (``--xla_dump_to``, files ``module_NNNN.<module>.cpu_after_optimizations.txt``).
+
+    An instruction's part is that of its own ``op_name``. XLA drops the metadata of
+    some fusions and of the instructions inside them (in the shipped step, the update
+    operator's gate convolutions: 24 % of a frame's XLA work read "other"); such an
+    instruction takes the part its fused computation's instructions name most often,
+    else that of its first operand that has one (a fusion inherits the part of the
+    values it consumes), repeated until nothing changes."""
+    import collections
     import re
 
+    head = re.compile(r"^(?:ENTRY )?%?([\w.\-]+) \(")
+    inst = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = (.*)$")
+    op_name = re.compile(r'op_name="([^"]*)"')
     parts: dict[tuple[str, str], str] = {}
     for f in dump.glob("module_*.cpu_after_optimizations.txt"):
         module = f.name.split(".", 1)[1].removesuffix(".cpu_after_optimizations.txt")
+        own: dict[str, str] = {}  # instruction -> part, from its own op_name
+        inner: dict[str, collections.Counter] = {}  # computation -> parts of its instructions
+        calls: dict[str, str] = {}  # instruction -> the computation it calls
+        operands: dict[str, list[str]] = {}
+        comp = None
         for line in f.read_text().splitlines():
-            m = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = .*op_name=\"([^\"]*)\"", line)
-            if m:
-                parts[(module, m.group(1))] = scope_part(m.group(2))
+            h = head.match(line)
+            if h and line.rstrip().endswith("{"):
+                comp = h.group(1)
+                inner.setdefault(comp, collections.Counter())
+                continue
+            m = inst.match(line)
+            if not m:
+                continue
+            name, rhs = m.groups()
+            n = op_name.search(rhs)
+            if n:
+                own[name] = scope_part(n.group(1))
+                if comp is not None:
+                    inner[comp][own[name]] += 1
+            c = re.search(r"calls=%?([\w.\-]+)", rhs)
+            if c:
+                calls[name] = c.group(1)
+            args = re.match(r"[^(]*\(([^)]*)\)", rhs)
+            operands[name] = re.findall(r"%([\w.\-]+)", args.group(1)) if args else []
+        resolved = dict(own)
+        for name, callee in calls.items():
+            if name not in resolved and inner.get(callee):
+                resolved[name] = inner[callee].most_common(1)[0][0]
+        changed = True
+        while changed:
+            changed = False
+            for name, ops in operands.items():
+                if name not in resolved:
+                    got = next((resolved[o] for o in ops if o in resolved), None)
+                    if got is not None:
+                        resolved[name], changed = got, True
+        parts.update({(module, k): v for k, v in resolved.items()})
     return parts
 
 

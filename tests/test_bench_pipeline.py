@@ -63,6 +63,53 @@ def test_scope_part_reads_the_steps_named_scopes(mod):
     assert mod.scope_part("jit(decide)/update/add") == "other"  # a part outside a stage
 
 
+
+# An optimised module in XLA:CPU's dump format, cut down from the shipped step's: the
+# fusion that holds a gate convolution lost its metadata, inside and out.
+_DUMP = """HloModule jit__keyframe_half, entry_computation_layout={()->f32[7,24,80,48]{3,2,1,0}}
+
+%fused_computation.5 (param_0.1: f32[7,24,80,64]) -> f32[7,24,80,96] {
+  %param_0.1 = f32[7,24,80,64]{3,2,1,0} parameter(0)
+  ROOT %concatenate.2 = f32[7,24,80,96]{3,2,1,0} concatenate(%param_0.1, %param_0.1), dimensions={3}, metadata={op_name="jit(_keyframe_half)/keyframe/update/concatenate" stack_frame_id=3}
+}
+
+%fused_computation.121 (param_0.170: f32[7,24,80,96], param_1.237: f32[3,3,96,48]) -> f32[7,24,80,48] {
+  %param_0.170 = f32[7,24,80,96]{3,2,1,0} parameter(0)
+  %param_1.237 = f32[3,3,96,48]{3,2,1,0} parameter(1)
+  ROOT %convolution.137 = f32[7,24,80,48]{3,2,1,0} convolution(%param_0.170, %param_1.237), window={size=3x3 pad=1_1x1_1}, dim_labels=b01f_01io->b01f
+}
+
+%fused_computation.7 (param_0.9: f32[3,3,96,48]) -> f32[3,3,96,48] {
+  %param_0.9 = f32[3,3,96,48]{3,2,1,0} parameter(0)
+  ROOT %copy.3 = f32[3,3,96,48]{1,0,3,2} copy(%param_0.9), metadata={op_name="jit(_keyframe_half)/encoder/transpose" stack_frame_id=9}
+}
+
+ENTRY %main.9 (Arg_0.1: f32[7,24,80,64], Arg_1.2: f32[3,3,96,48]) -> f32[7,24,80,48] {
+  %Arg_0.1 = f32[7,24,80,64]{3,2,1,0} parameter(0)
+  %Arg_1.2 = f32[3,3,96,48]{3,2,1,0} parameter(1)
+  %copy_concatenate_fusion.2 = f32[7,24,80,96]{3,2,1,0} fusion(%Arg_0.1), kind=kLoop, calls=%fused_computation.5
+  %transpose_copy_fusion.116 = f32[3,3,96,48]{3,2,1,0} fusion(%Arg_1.2), kind=kLoop, calls=%fused_computation.7
+  %ynn_fusion.121 = f32[7,24,80,48]{3,2,1,0} fusion(%copy_concatenate_fusion.2, %transpose_copy_fusion.116), kind=kCustom, calls=%fused_computation.121, backend_config={"fusion_config":{"kind":"__ynn_fusion"}}
+  %tanh.4 = f32[7,24,80,48]{3,2,1,0} tanh(%ynn_fusion.121)
+  ROOT %add.5 = f32[7,24,80,48]{3,2,1,0} add(%tanh.4, %tanh.4), metadata={op_name="jit(_keyframe_half)/keyframe/ba/add" stack_frame_id=4}
+}
+"""
+
+
+def test_instructions_without_metadata_take_their_inputs_part(mod, tmp_path):
+    (tmp_path / "module_0266.jit__keyframe_half.cpu_after_optimizations.txt").write_text(_DUMP)
+    parts = mod.hlo_parts(tmp_path)
+    got = {k[1]: v for k, v in parts.items() if k[0] == "jit__keyframe_half"}
+    # own metadata first; a fusion without: what its computation names, else its first
+    # operand's part (the gate convolution reads the update's concatenated input, not the
+    # encoder's weight copy); an unfused instruction without: its operand's
+    assert got["add.5"] == "keyframe/ba"
+    assert got["copy_concatenate_fusion.2"] == "keyframe/update"
+    assert got["transpose_copy_fusion.116"] == "encoder"
+    assert got["ynn_fusion.121"] == "keyframe/update"
+    assert got["tanh.4"] == "keyframe/update"
+    assert "Arg_0.1" not in got  # a parameter consumes nothing: no part
+
 _SCOPED = """
 import pathlib, sys
 import jax, jax.numpy as jnp
