@@ -31,18 +31,20 @@
    (default ../shared/data/kitti_clip) through `jaxloc eval --repeats K` (repeat k starts
    k frames later, with sensor-level noise): the median and range of ms/frame (keyframes
    included, compile excluded), frames/s and ATE; with `--real-compare KEY=VALUE ...` the
-   same for the config with those overrides, the reference a change is measured against.
+   same for the config with those overrides, the reference a change is measured against
+   (the flag repeated: one variant each, in one bench).
 
 8. **Work** (`--flops`) — XLA's cost analysis of the compiled step's halves for
    `configs/mds.yaml` (with the `--real-compare` overrides) on `--real-seq`: GFLOP of
    tracking a frame (``decide``) and of the keyframe branch, and of a frame at the
    sequence's keyframe fraction (one run). Counted, not timed: it does not move with
-   the machine.
+   the machine. Beside it, the machine's dense f32 matrix-product rate in XLA, and the
+   frame rate that the FLOPs alone would allow at that rate (an upper bound).
 
     .venv/bin/python eval/bench_pipeline.py [--source learned|oracle] [--height 192 --width 640]
         [--frames 96] [--rss-frames 1000 4000] [--skip-rss] [--skip-profile] [--rss-only]
         [--compile-only [--compile-seq DIR]]
-        [--real-only [--real-seq DIR] [--real-repeats 5] [--real-compare KEY=VALUE ...]]
+        [--real-only [--real-seq DIR] [--real-repeats 5] [--real-compare KEY=VALUE ...] ...]
         [--profile DIR [--real-seq DIR] [--real-compare KEY=VALUE ...]]
         [--flops [--real-seq DIR] [--real-compare KEY=VALUE ...]]
 
@@ -194,8 +196,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--real-only", action="store_true", help="only the real-sequence part (6)")
     ap.add_argument("--real-seq", default=str(ROOT.parent / "shared" / "data" / "kitti_clip"))
     ap.add_argument("--real-repeats", type=int, default=5)
-    ap.add_argument("--real-compare", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0)")
+    ap.add_argument("--real-compare", nargs="*", action="append", default=[], metavar="KEY=VALUE",
+                    help="also run configs/mds.yaml with these overrides (e.g. frontend.active_keyframes=0); repeat the flag "
+                         "for more variants (--flops and --profile take the first)")  # fmt: skip
     ap.add_argument("--flops", action="store_true", help="only the work count (8): XLA's FLOPs of a tracked frame and a keyframe")
     ap.add_argument("--profile", metavar="DIR", help="only the trace (7): a traced run of configs/mds.yaml on --real-seq, kept in DIR")
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "jaxloc-bench"))
@@ -224,15 +227,17 @@ def main(argv: list[str] | None = None) -> None:
     if args.flops:
         for k in ("source", "resolution"):
             report.pop(k)
-        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=list(args.real_compare))
-        report["flops"] = _flops(args.real_seq, list(args.real_compare))
+        first = list(args.real_compare[0]) if args.real_compare else []
+        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=first)
+        report["flops"] = _flops(args.real_seq, first)
         print(json.dumps(report))
         return
     if args.profile:
         for k in ("source", "resolution"):
             report.pop(k)
-        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=list(args.real_compare))
-        report["trace"] = _trace(args.real_seq, list(args.real_compare), pathlib.Path(args.profile))
+        first = list(args.real_compare[0]) if args.real_compare else []
+        report.update(config="configs/mds.yaml", sequence=args.real_seq, set=first)
+        report["trace"] = _trace(args.real_seq, first, pathlib.Path(args.profile))
         print(json.dumps(report))
         return
     if args.real_only:
@@ -339,16 +344,42 @@ def _flops(seq_path: str, overrides: list[str]) -> dict:
     keyframe = gflop(slam.keyframe_branch, pipe, params, route, state, frame, d)
     kf = float(np.mean(slam.run_sequence(seq, cfg).outputs["is_keyframe"]))
     per_frame = tracked + kf * keyframe
-    print(f"configs/mds.yaml: tracking a frame {tracked:.3f} GFLOP, the keyframe branch {keyframe:.3f} GFLOP; "
+    rate = matmul_gflops()
+    print(f"{_label(overrides)}: tracking a frame {tracked:.3f} GFLOP, the keyframe branch {keyframe:.3f} GFLOP; "
           f"a frame at {kf:.2f} keyframes {per_frame:.2f} GFLOP")  # fmt: skip
-    return {"tracked_gflop": tracked, "keyframe_branch_gflop": keyframe, "keyframe_fraction": kf, "per_frame_gflop": per_frame}
+    print(f"this machine's dense f32 matrix product: {rate:.1f} GFLOP/s; at that rate the step's FLOPs alone allow "
+          f"{rate / per_frame:.2f} frames/s (10 frames/s needs {10 * per_frame:.0f} GFLOP/s)")  # fmt: skip
+    return {"tracked_gflop": tracked, "keyframe_branch_gflop": keyframe, "keyframe_fraction": kf, "per_frame_gflop": per_frame,
+            "matmul_gflop_per_s": rate, "frames_per_s_bound": rate / per_frame}  # fmt: skip
+
+
+def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+    """The machine's dense f32 matrix-product rate (GFLOP/s) in XLA, all cores: the best
+    of `repeats` products of two n × n matrices (2n³ FLOPs each). A convolution runs at
+    most at this rate, so FLOPs per frame over it bound the frame rate from above."""
+    import jax
+    import jax.numpy as jnp
+
+    a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    f(a).block_until_ready()
+    best = min(_wall(lambda: f(a).block_until_ready()) for _ in range(repeats))
+    return 2.0 * n**3 / best / 1e9
+
+
+def _wall(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def _real(args, report: dict) -> None:
     """Part 6: the shipped config on a real sequence, K perturbed repeats, medians."""
     import csv
 
-    variants = [("shipped", [])] + ([("compare", list(args.real_compare))] if args.real_compare else [])
+    compared = [list(g) for g in args.real_compare if g]
+    names = ["compare"] + [f"compare_{k}" for k in range(2, len(compared) + 1)]
+    variants = [("shipped", [])] + list(zip(names, compared))
     with tempfile.TemporaryDirectory() as tmp:
         for name, sets in variants:
             out = os.path.join(tmp, name)
@@ -373,11 +404,12 @@ def _real(args, report: dict) -> None:
         report[f"real_{name}"].update(split)
         print(f"{_label(sets)}: a keyframe {split['keyframe_ms']:.1f} ms, a tracked frame "
               f"{split['tracked_ms']:.1f} ms (medians over one run, the compile excluded)")
-    if args.real_compare:
-        a, b = report["real_shipped"], report["real_compare"]
-        report["real_ate_change_pct"] = 100.0 * (a["median_ate_m"] / b["median_ate_m"] - 1.0)
-        print(f"shipped vs {_label(args.real_compare)}: ATE {report['real_ate_change_pct']:+.1f} %, "
-              f"{b['median_ms_per_frame'] / a['median_ms_per_frame']:.2f}x the frame rate")
+    a = report["real_shipped"]
+    for name, sets in variants[1:]:
+        b = report[f"real_{name}"]
+        b["ate_change_pct"] = 100.0 * (b["median_ate_m"] / a["median_ate_m"] - 1.0)
+        print(f"{_label(sets)} against the shipped config: ATE {b['ate_change_pct']:+.1f} %, "
+              f"{a['median_ms_per_frame'] / b['median_ms_per_frame']:.2f}x the frame rate")
 
 
 def _label(sets: list[str]) -> str:
