@@ -213,6 +213,9 @@ def main(argv: list[str] | None = None) -> None:
 
     import jax
 
+    # the --real-compare variants (each flag's overrides); --flops and --profile take the first
+    args.real_compare = [list(g) for g in args.real_compare if g]
+    first = args.real_compare[0] if args.real_compare else []
     cache = pathlib.Path(args.cache)
     h, w = args.height, args.width
     report = {"device": jax.devices()[0].device_kind, "platform": platform.platform(), "jax": jax.__version__,
@@ -227,7 +230,6 @@ def main(argv: list[str] | None = None) -> None:
     if args.flops:
         for k in ("source", "resolution"):
             report.pop(k)
-        first = list(args.real_compare[0]) if args.real_compare else []
         report.update(config="configs/mds.yaml", sequence=args.real_seq, set=first)
         report["flops"] = _flops(args.real_seq, first)
         print(json.dumps(report))
@@ -235,7 +237,6 @@ def main(argv: list[str] | None = None) -> None:
     if args.profile:
         for k in ("source", "resolution"):
             report.pop(k)
-        first = list(args.real_compare[0]) if args.real_compare else []
         report.update(config="configs/mds.yaml", sequence=args.real_seq, set=first)
         report["trace"] = _trace(args.real_seq, first, pathlib.Path(args.profile))
         print(json.dumps(report))
@@ -362,24 +363,16 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
 
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
     f = jax.jit(lambda x: x @ x)
-    f(a).block_until_ready()
-    best = min(_wall(lambda: f(a).block_until_ready()) for _ in range(repeats))
-    return 2.0 * n**3 / best / 1e9
-
-
-def _wall(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+    best_ms = min(_time(f, a, repeats=1) for _ in range(repeats))
+    return 2.0 * n**3 / best_ms / 1e6
 
 
 def _real(args, report: dict) -> None:
     """Part 6: the shipped config on a real sequence, K perturbed repeats, medians."""
     import csv
 
-    compared = [list(g) for g in args.real_compare if g]
-    names = ["compare"] + [f"compare_{k}" for k in range(2, len(compared) + 1)]
-    variants = [("shipped", [])] + list(zip(names, compared))
+    names = ["compare"] + [f"compare_{k}" for k in range(2, len(args.real_compare) + 1)]
+    variants = [("shipped", [])] + list(zip(names, args.real_compare))
     with tempfile.TemporaryDirectory() as tmp:
         for name, sets in variants:
             out = os.path.join(tmp, name)
@@ -504,6 +497,8 @@ def hlo_parts(dump: pathlib.Path) -> dict[tuple[str, str], str]:
     head = re.compile(r"^(?:ENTRY )?%?([\w.\-]+) \(")
     inst = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = (.*)$")
     op_name = re.compile(r'op_name="([^"]*)"')
+    callee = re.compile(r"calls=%?([\w.\-]+)")
+    arguments = re.compile(r"[^(]*\(([^)]*)\)")
     parts: dict[tuple[str, str], str] = {}
     for f in dump.glob("module_*.cpu_after_optimizations.txt"):
         module = f.name.split(".", 1)[1].removesuffix(".cpu_after_optimizations.txt")
@@ -527,15 +522,15 @@ def hlo_parts(dump: pathlib.Path) -> dict[tuple[str, str], str]:
                 own[name] = scope_part(n.group(1))
                 if comp is not None:
                     inner[comp][own[name]] += 1
-            c = re.search(r"calls=%?([\w.\-]+)", rhs)
+            c = callee.search(rhs)
             if c:
                 calls[name] = c.group(1)
-            args = re.match(r"[^(]*\(([^)]*)\)", rhs)
+            args = arguments.match(rhs)
             operands[name] = re.findall(r"%([\w.\-]+)", args.group(1)) if args else []
         resolved = dict(own)
-        for name, callee in calls.items():
-            if name not in resolved and inner.get(callee):
-                resolved[name] = inner[callee].most_common(1)[0][0]
+        for name, comp_name in calls.items():
+            if name not in resolved and inner.get(comp_name):
+                resolved[name] = inner[comp_name].most_common(1)[0][0]
         changed = True
         while changed:
             changed = False

@@ -34,8 +34,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     The real frames' run is the committed trajectory (below), not a second run: the VO is
     causal, so the stalled run's frames 0-19 are that run's frames, and checking them
     against it keeps the shipped method's regression check at half the test's time."""
-    from jaxloc.data import Trajectory
-    from jaxloc.metrics import ate
+    from jaxloc.outputs import trajectory_metrics
     from jaxloc.slam import load_method_config
     from jaxloc.slam import open_for_method, run_method
 
@@ -54,7 +53,7 @@ def test_a_stalled_camera_keeps_the_kitti_ate(shared_data, tmp_path):
     # tests/fixtures/kitti_clip_mds.tum is `jaxloc run ../shared/data/kitti_clip --config
     # configs/mds.yaml`: the shipped method on the real frames, ATE 0.0825 m.
     ref = read_tum(ROOT / "tests" / "fixtures" / "kitti_clip_mds.tum")
-    ate_real = ate(Trajectory.from_matrices(seq.times, seq.poses), ref, "sim3").rmse
+    ate_real = trajectory_metrics(seq, ref)["ate_m"]  # as the run's own metrics.json reports it
     print({"real": ate_real, "stalled": (m["ate_m"], m["stalled_frames"])})
     assert m["stalled_frames"] == 10
     assert m["ate_m"] <= 1.75 * ate_real
